@@ -1,0 +1,436 @@
+"""A native, batched TorchRL environment over POGEMA 1.4.0.
+
+POGEMA's own collision rules move the agents (``Pogema.move_agents``, exactly as
+``pogema_v0`` does); everything around them (observations, rewards, termination, time
+limit, collision counting, the episode statistics the metrics read) is computed here,
+vectorised over all agents and all instances of the batch. This skips POGEMA's per-agent
+Python observation code and its gymnasium wrappers, and TorchRL's per-agent dict
+conversion that makes ``PettingZooWrapper`` slow.
+
+Keys (see :mod:`ucmar.keys`; ``B`` is the env batch, ``N`` agents, ``S = 2R+1``)::
+
+    ("agents", "observation")    float32 (B, N, 3, S, S)  obstacles, agents, goal
+    ("agents", "position")       int64   (B, N, 2)        (row, col), no padding
+    ("agents", "goal")           int64   (B, N, 2)
+    ("agents", "active")         bool    (B, N)           on the map, acting this step
+    ("agents", "arrived")        bool    (B, N)           reached its goal this episode
+    ("agents", "arrival_step")   int64   (B, N)           first arrival, 0 = not yet
+    ("agents", "collisions")     int64   (B, N)           agent-agent blocked moves so far
+    ("agents", "obstacle_bumps") int64   (B, N)           moves into walls so far
+    "step_count"                 int64   (B, 1)
+    ("agents", "action")         int64   (B, N)           0 wait, 1 up, 2 down, 3 left, 4 right
+    ("agents", "reward")         float32 (B, N, 1)
+    ("agents", "done" | "terminated" | "truncated")   bool (B, N, 1)
+    "done" | "terminated" | "truncated"               bool (B, 1)
+
+A collision is a move into a free cell that the collision system refused because of
+another agent (the cell is held or also entered, or the two agents swap); a move into a
+wall or the border is an obstacle bump. Each refused move counts once, for the agent
+that made it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from numpy.lib.stride_tricks import sliding_window_view
+from pogema.envs import Pogema
+from pogema.grid import Grid
+from pogema.grid_config import GridConfig
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from ucmar import keys
+from ucmar.envs.maps import MAP_FAMILIES, MapInstance, bfs_distances, generate
+
+MOVES = np.array(GridConfig().MOVES, dtype=np.int64)  # (5, 2): wait, up, down, left, right
+ON_TARGET = ("finish", "nothing")
+COLLISION_SYSTEMS = ("priority", "block_both", "soft")
+SPLITS = ("train", "eval")
+_SPLIT_OFFSET = {"train": 0, "eval": 2**31}
+_UNREACHABLE = 10**6
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """The per-agent reward ``r_i = goal * (on_goal_i(t) - on_goal_i(t-1))
+    + shaping * (dist_i(t-1) - dist_i(t)) - step_cost`` for an agent active at ``t-1``.
+
+    ``goal`` is POGEMA's goal reward (1 on arrival; under ``on_target="nothing"`` an agent
+    that steps off its goal loses it again). ``shaping`` adds potential-based shaping on
+    the shortest-path distance to the goal (it leaves the optimal policy unchanged).
+    ``team=True`` gives every agent the mean of the individual rewards.
+    """
+
+    goal: float = 1.0
+    step_cost: float = 0.0
+    shaping: float = 0.0
+    team: bool = False
+
+
+def episode_seed(seed: int, split: str, slot: int, episode: int) -> int:
+    """The POGEMA seed of one instance: train seeds lie in [0, 2^31), eval seeds in
+    [2^31, 2^32), so the two splits never share an instance."""
+    state = np.random.SeedSequence([seed, slot, episode]).generate_state(1, dtype=np.uint32)[0]
+    return int(state & 0x7FFFFFFF) + _SPLIT_OFFSET[split]
+
+
+class PogemaBatch:
+    """B POGEMA instances stepped together; plain numpy, no TorchRL.
+
+    This is the one implementation of the dynamics around POGEMA: :class:`PogemaEnv`
+    (TorchRL) and :class:`ucmar.envs.pettingzoo.PogemaParallelEnv` (PettingZoo) are thin
+    views of it. Arrays use POGEMA's padded coordinates internally; :meth:`state` returns
+    map coordinates. Arguments are those of :class:`PogemaEnv`.
+    """
+
+    def __init__(self, family="random", num_agents=8, size=None, seed=0, max_steps=64,
+                 on_target="finish", collision_system="priority", obs_radius=5, num_envs=1,
+                 reward=None, split="train", **map_options):
+        _validate(family, num_agents, size, max_steps, on_target, collision_system, obs_radius,
+                  num_envs, split)
+        self.family, self.num_agents, self.size = family, int(num_agents), size
+        self.max_steps, self.on_target = int(max_steps), on_target
+        self.collision_system, self.obs_radius, self.split = collision_system, int(obs_radius), split
+        self.map_options = dict(map_options)
+        if reward is None:
+            reward = RewardConfig()
+        elif isinstance(reward, dict):
+            reward = RewardConfig(**reward)
+        self.reward_config = reward
+        self.num_envs = nb = int(num_envs)
+        self.seed, self._episode = int(seed), np.zeros(nb, dtype=np.int64)
+        self._pogema: list[Pogema | None] = [None] * nb
+        self._instances: list[MapInstance | None] = [None] * nb
+        # generate one instance now, so that a bad map option fails here, before any work
+        probe = generate(family, self.num_agents, seed=episode_seed(self.seed, split, 0, 0),
+                         size=size, **self.map_options)
+        self._shape = probe.obstacles.shape
+        n, r = self.num_agents, self.obs_radius
+        hp, wp = (np.array(self._shape) + 2 * r).tolist()
+        self._obst = np.zeros((nb, hp, wp), dtype=np.float32)
+        self._occ = np.zeros((nb, hp, wp), dtype=np.float32)
+        self._pos = np.zeros((nb, n, 2), dtype=np.int64)
+        self._goal = np.zeros((nb, n, 2), dtype=np.int64)
+        self._active = np.zeros((nb, n), dtype=bool)
+        self._on_goal = np.zeros((nb, n), dtype=bool)
+        self._arrived = np.zeros((nb, n), dtype=bool)
+        self._arrival = np.zeros((nb, n), dtype=np.int64)
+        self._coll = np.zeros((nb, n), dtype=np.int64)
+        self._bumps = np.zeros((nb, n), dtype=np.int64)
+        self._steps = np.zeros(nb, dtype=np.int64)
+        self._dist = np.zeros((nb, n, hp, wp), dtype=np.int64) if reward.shaping else None
+
+    @property
+    def observation_side(self) -> int:
+        return 2 * self.obs_radius + 1
+
+    def set_seed(self, seed: int):
+        """Restart the instance schedule from ``seed`` (episode counters back to 0)."""
+        self.seed = int(seed)
+        self._episode[:] = 0
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, slots=None) -> dict[str, np.ndarray]:
+        """Start a new episode in ``slots`` (all if ``None``); returns :meth:`state`."""
+        for b in range(self.num_envs) if slots is None else slots:
+            self._load(int(b))
+        self._refresh_occupancy()
+        return self.state()
+
+    def _load(self, b: int):
+        seed = episode_seed(self.seed, self.split, b, int(self._episode[b]))
+        self._episode[b] += 1
+        inst = generate(self.family, self.num_agents, seed=seed, size=self.size, **self.map_options)
+        if inst.obstacles.shape != self._shape:
+            raise ValueError(f"map family {self.family!r} produced maps of shapes {self._shape} "
+                             f"and {inst.obstacles.shape}; a batched env needs one shape")
+        config = GridConfig(
+            map=inst.obstacles.astype(int).tolist(), agents_xy=inst.starts.tolist(),
+            targets_xy=inst.goals.tolist(), num_agents=self.num_agents,
+            obs_radius=self.obs_radius, collision_system=self.collision_system,
+            on_target=self.on_target, max_episode_steps=self.max_steps, seed=seed,
+        )
+        core = Pogema(grid_config=config)
+        core.grid = grid = Grid(grid_config=config)  # what Pogema.reset does, minus the obs
+        self._pogema[b], self._instances[b] = core, inst
+        self._obst[b] = grid.obstacles
+        self._pos[b] = np.asarray(grid.positions_xy, dtype=np.int64)
+        self._goal[b] = np.asarray(grid.finishes_xy, dtype=np.int64)
+        for stat in (self._on_goal, self._arrived, self._arrival, self._coll, self._bumps):
+            stat[b] = 0
+        self._active[b] = True
+        self._steps[b] = 0
+        if self._dist is not None:
+            d = bfs_distances(grid.obstacles > 0, self._goal[b])
+            self._dist[b] = np.where(d < 0, _UNREACHABLE, d)
+
+    def _refresh_occupancy(self):
+        """The agents channel: 1 where an active agent stands."""
+        self._occ[:] = 0.0
+        b, i = np.nonzero(self._active)
+        self._occ[b, self._pos[b, i, 0], self._pos[b, i, 1]] = 1.0
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: np.ndarray) -> dict[str, np.ndarray]:
+        """Apply ``actions`` (int, (B, N)) in every instance; returns :meth:`state` plus
+        ``reward`` (B, N), ``agent_terminated``/``agent_truncated`` (B, N) and
+        ``terminated``/``truncated`` (B,)."""
+        actions = np.asarray(actions, dtype=np.int64).reshape(self.num_envs, self.num_agents)
+        pos_before, active_before = self._pos.copy(), self._active.copy()
+        for b, core in enumerate(self._pogema):
+            core.move_agents(actions[b].tolist())  # POGEMA's own collision rules
+            self._pos[b] = core.grid.positions_xy
+        bidx = np.arange(self.num_envs)[:, None]
+
+        # refused moves: into a wall (bump), or into a free cell because of another agent
+        attempted = active_before & (actions != 0)
+        target = pos_before + MOVES[actions]
+        wall = self._obst[bidx, target[..., 0], target[..., 1]] > 0
+        moved = (self._pos != pos_before).any(-1)
+        self._bumps += attempted & wall
+        self._coll += attempted & ~wall & ~moved
+
+        self._steps += 1
+        on_goal = (self._pos == self._goal).all(-1) & active_before
+        newly = on_goal & ~self._arrived
+        self._arrival[newly] = np.broadcast_to(self._steps[:, None], newly.shape)[newly]
+        self._arrived |= on_goal
+        reward = self._reward(pos_before, active_before, on_goal)
+        self._on_goal = on_goal
+
+        if self.on_target == "finish":
+            for b, i in zip(*np.nonzero(on_goal)):
+                self._pogema[b].grid.hide_agent(int(i))
+            self._active = active_before & ~on_goal
+            agent_term = ~self._active
+            team_term = agent_term.all(-1)
+        else:
+            team_term = on_goal.all(-1)
+            agent_term = np.repeat(team_term[:, None], self.num_agents, 1)
+        self._refresh_occupancy()
+        if self.collision_system == "soft":
+            # POGEMA 1.4.0's `soft` system can drop an agent from its occupancy grid after a
+            # following move (agent j frees the cell that agent i < j just entered), so a
+            # later move could enter i's cell. Rebuild that grid from the positions.
+            for b, core in enumerate(self._pogema):
+                core.grid.positions[:] = self._occ[b]
+        team_trunc = (self._steps >= self.max_steps) & ~team_term
+        out = self.state()
+        out.update(reward=reward, agent_terminated=agent_term,
+                   agent_truncated=team_trunc[:, None] & ~agent_term,
+                   terminated=team_term, truncated=team_trunc)
+        return out
+
+    def _reward(self, pos_before, active_before, on_goal):
+        cfg = self.reward_config
+        r = cfg.goal * (on_goal.astype(np.float32) - self._on_goal.astype(np.float32))
+        if self._dist is not None:
+            b = np.arange(self.num_envs)[:, None]
+            a = np.arange(self.num_agents)[None, :]
+            d0 = self._dist[b, a, pos_before[..., 0], pos_before[..., 1]]
+            d1 = self._dist[b, a, self._pos[..., 0], self._pos[..., 1]]
+            r = r + cfg.shaping * (d0 - d1).astype(np.float32)
+        r = (r - cfg.step_cost) * active_before
+        if cfg.team:
+            r = np.repeat(r.mean(-1, keepdims=True), self.num_agents, -1)
+        return r.astype(np.float32)
+
+    # ------------------------------------------------------------------ views
+    def observation(self) -> np.ndarray:
+        """(B, N, 3, S, S) float32, identical to POGEMA's ``_get_agents_obs``."""
+        r, s = self.obs_radius, self.observation_side
+        b = np.arange(self.num_envs)[:, None]
+        x, y = self._pos[..., 0] - r, self._pos[..., 1] - r  # window corners, padded grid
+        obs = np.zeros((self.num_envs, self.num_agents, 3, s, s), dtype=np.float32)
+        obs[:, :, 0] = sliding_window_view(self._obst, (s, s), axis=(1, 2))[b, x, y]
+        obs[:, :, 1] = sliding_window_view(self._occ, (s, s), axis=(1, 2))[b, x, y]
+        d = np.clip(self._pos - self._goal, -r, r)  # goal clipped onto the view border
+        obs[b, np.arange(self.num_agents)[None, :], 2, r - d[..., 0], r - d[..., 1]] = 1.0
+        return obs
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Observation, map-coordinate positions and goals, and the episode statistics."""
+        r = self.obs_radius
+        return dict(
+            observation=self.observation(), position=self._pos - r, goal=self._goal - r,
+            active=self._active.copy(), arrived=self._arrived.copy(),
+            arrival_step=self._arrival.copy(), collisions=self._coll.copy(),
+            obstacle_bumps=self._bumps.copy(), step_count=self._steps.copy(),
+        )
+
+    def instance(self, slot: int = 0) -> MapInstance:
+        """The map instance that slot ``slot`` is playing."""
+        return self._instances[slot]
+
+    def pogema_core(self, slot: int = 0) -> Pogema:
+        """The POGEMA object behind slot ``slot`` (for reference policies such as A*)."""
+        return self._pogema[slot]
+
+    def describe(self) -> dict:
+        """The settings that define these instances (stored with checkpoints and results)."""
+        return dict(family=self.family, num_agents=self.num_agents, size=self.size,
+                    max_steps=self.max_steps, on_target=self.on_target,
+                    collision_system=self.collision_system, obs_radius=self.obs_radius,
+                    reward=asdict(self.reward_config), split=self.split, **self.map_options)
+
+
+class PogemaEnv(EnvBase):
+    """POGEMA multi-agent pathfinding as a batched TorchRL env with one agent group.
+
+    Args:
+        family: map family, one of :data:`ucmar.envs.maps.MAP_FAMILIES`.
+        num_agents: agents per instance.
+        size: map side (family default if ``None``).
+        seed: base seed; episode ``e`` of batch slot ``b`` plays the instance of
+            :func:`episode_seed` ``(seed, split, b, e)``.
+        max_steps: episode horizon; reaching it truncates the episode.
+        on_target: ``"finish"`` (an agent leaves the map on its goal) or ``"nothing"``
+            (agents stay; the episode terminates when all stand on their goals).
+        collision_system: POGEMA's ``"priority"``, ``"block_both"`` or ``"soft"``.
+        obs_radius: R; observations are ``(3, 2R+1, 2R+1)``.
+        batch_size: ``None`` for one instance, ``B`` for B independent instances, each
+            reset on its own when its episode ends.
+        reward: a :class:`RewardConfig` or a dict of its fields.
+        split: ``"train"`` or ``"eval"``: disjoint seed ranges.
+        **map_options: passed to the family's generator (e.g. ``density``).
+    """
+
+    batch_locked = True
+
+    def __init__(self, family="random", num_agents=8, size=None, seed=0, max_steps=64,
+                 on_target="finish", collision_system="priority", obs_radius=5,
+                 batch_size=None, reward=None, split="train", device="cpu", **map_options):
+        if batch_size is not None and (not isinstance(batch_size, int | np.integer) or batch_size < 1):
+            raise ValueError(f"batch_size={batch_size!r} is not valid; expected None or an integer >= 1")
+        self.core = PogemaBatch(family, num_agents, size, seed, max_steps, on_target,
+                                collision_system, obs_radius, batch_size or 1, reward, split,
+                                **map_options)
+        self._batched = batch_size is not None
+        super().__init__(device=device, batch_size=torch.Size([batch_size] if self._batched else []))
+        self.num_agents = self.core.num_agents
+        self._make_specs()
+
+    def _make_specs(self):
+        nb = tuple(self.batch_size)
+        n, s = self.num_agents, self.core.observation_side
+        an = (*nb, n)
+
+        def flag(shape):
+            return Categorical(2, shape=shape, dtype=torch.bool, device=self.device)
+
+        def count(shape):
+            return Unbounded(shape=shape, dtype=torch.int64, device=self.device)
+
+        self.observation_spec = Composite(
+            agents=Composite(
+                observation=Bounded(0.0, 1.0, shape=(*an, 3, s, s), dtype=torch.float32,
+                                    device=self.device),
+                position=count((*an, 2)), goal=count((*an, 2)), active=flag(an),
+                arrived=flag(an), arrival_step=count(an), collisions=count(an),
+                obstacle_bumps=count(an), shape=an,
+            ),
+            step_count=count((*nb, 1)),
+            shape=nb,
+        )
+        self.action_spec = Composite(
+            agents=Composite(action=Categorical(5, shape=an, device=self.device), shape=an),
+            shape=nb,
+        )
+        self.reward_spec = Composite(
+            agents=Composite(reward=Unbounded(shape=(*an, 1), device=self.device), shape=an),
+            shape=nb,
+        )
+        self.done_spec = Composite(
+            done=flag((*nb, 1)), terminated=flag((*nb, 1)), truncated=flag((*nb, 1)),
+            agents=Composite(done=flag((*an, 1)), terminated=flag((*an, 1)),
+                             truncated=flag((*an, 1)), shape=an),
+            shape=nb,
+        )
+
+    def _set_seed(self, seed: int | None):
+        self.core.set_seed(0 if seed is None else seed)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        slots = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            slots = np.flatnonzero(tensordict.get("_reset").reshape(-1).cpu().numpy())
+        state = self.core.reset(slots)
+        zeros = np.zeros((self.core.num_envs, self.num_agents), dtype=bool)
+        return self._to_tensordict(state, zeros, zeros, zeros[:, 0], zeros[:, 0])
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        out = self.core.step(tensordict.get(keys.ACTION).cpu().numpy())
+        return self._to_tensordict(out, out["agent_terminated"], out["agent_truncated"],
+                                   out["terminated"], out["truncated"], reward=out["reward"])
+
+    def _to_tensordict(self, state, agent_term, agent_trunc, team_term, team_trunc, reward=None):
+        nb, n = self.core.num_envs, self.num_agents
+        t = torch.from_numpy
+        group = {name: t(state[name]) for name in (
+            "observation", "position", "goal", "active", "arrived", "arrival_step",
+            "collisions", "obstacle_bumps")}
+        group.update(done=t((agent_term | agent_trunc)[..., None]),
+                     terminated=t(agent_term[..., None]), truncated=t(agent_trunc[..., None]))
+        if reward is not None:
+            group["reward"] = t(reward[..., None])
+        td = TensorDict(
+            {keys.GROUP: TensorDict(group, batch_size=[nb, n]),
+             "step_count": t(state["step_count"][:, None]),
+             "done": t((team_term | team_trunc)[:, None]),
+             "terminated": t(team_term[:, None]), "truncated": t(team_trunc[:, None])},
+            batch_size=[nb], device=self.device,
+        )
+        return td if self._batched else td.squeeze(0)
+
+    def instance(self, slot: int = 0) -> MapInstance:
+        return self.core.instance(slot)
+
+    def describe(self) -> dict:
+        return self.core.describe()
+
+
+def _validate(family, num_agents, size, max_steps, on_target, collision_system, obs_radius,
+              num_envs, split):
+    def bad(name, value, allowed):
+        raise ValueError(f"{name}={value!r} is not valid; expected {allowed}")
+
+    if family not in MAP_FAMILIES:
+        bad("family", family, f"one of {sorted(MAP_FAMILIES)}")
+    if not isinstance(num_agents, int | np.integer) or num_agents < 1:
+        bad("num_agents", num_agents, "an integer >= 1")
+    if size is not None and (not isinstance(size, int | np.integer) or size < 2):
+        bad("size", size, "None or an integer >= 2")
+    if not isinstance(max_steps, int | np.integer) or max_steps < 1:
+        bad("max_steps", max_steps, "an integer >= 1")
+    if on_target not in ON_TARGET:
+        bad("on_target", on_target, f"one of {list(ON_TARGET)} ('restart' is not supported)")
+    if collision_system not in COLLISION_SYSTEMS:
+        bad("collision_system", collision_system, f"one of {list(COLLISION_SYSTEMS)}")
+    if not isinstance(obs_radius, int | np.integer) or obs_radius < 1:
+        bad("obs_radius", obs_radius, "an integer >= 1")
+    if not isinstance(num_envs, int | np.integer) or num_envs < 1:
+        bad("num_envs", num_envs, "an integer >= 1")
+    if split not in SPLITS:
+        bad("split", split, f"one of {list(SPLITS)}")
+
+
+def make_env(
+    family: str = "random",
+    num_agents: int = 8,
+    size: int | None = None,
+    seed: int = 0,
+    max_steps: int = 64,
+    on_target: str = "finish",
+    collision_system: str = "priority",
+    obs_radius: int = 5,
+    batch_size: int | None = None,
+    **map_options,
+) -> PogemaEnv:
+    """Build a :class:`PogemaEnv` (the public entry point; see its docstring)."""
+    return PogemaEnv(family=family, num_agents=num_agents, size=size, seed=seed,
+                     max_steps=max_steps, on_target=on_target, collision_system=collision_system,
+                     obs_radius=obs_radius, batch_size=batch_size, **map_options)

@@ -1,0 +1,137 @@
+"""The paper's evaluation metrics (Eq. 39-44): one definition, used by training logs,
+evaluation and the analyses alike.
+
+Per finished episode, with ``N`` agents, ``L`` the episode length (steps taken) and
+``t_i`` the step at which agent ``i`` first reached its goal:
+
+- ``success_rate`` (SR, Eq. 39): fraction of agents that reached their goal.
+- ``episode_success`` (ES, Eq. 40): 1 if all did.
+- ``sum_of_costs`` (SOC, Eq. 41): ``sum_i t_i``, ``L`` for an agent that never arrived.
+- ``makespan`` (Eq. 42): ``max t_i`` over the agents that arrived, ``L`` if none did.
+- ``collisions`` (Eq. 43): agent-agent conflicts the collision system resolved, that is
+  moves into a free cell refused because another agent held it, also entered it, or
+  swapped with the mover; one per refused move (see :mod:`ucmar.envs.pogema`).
+- ``obstacle_bumps``: moves into a wall or the map border (not in the paper).
+- ``gate_rate`` (CommCost, Eq. 44): ``sum g / (#active agent-steps)``, the fraction of
+  active agent-steps whose hard gate was open.
+- ``messages_per_agent_step``: ``sum g_i |N_i| / (#active agent-steps)``, messages
+  actually fused per active agent-step; this one exceeds 1 for always-on communication,
+  as the paper's CommCost figure does.
+- ``episode_length``: ``L``.
+
+The gate metrics need the rollout to carry ``("agents", "gate")`` and, for the second,
+``("agents", "neighbour_mask")``; they count the steps of the episode that the rollout
+holds (all of them for evaluation rollouts, which start at a reset).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import scipy.stats
+import torch
+from tensordict import TensorDictBase
+
+from ucmar import keys
+
+
+@dataclass(frozen=True)
+class Metric:
+    name: str
+    label: str
+    higher_is_better: bool
+
+
+METRICS: dict[str, Metric] = {
+    m.name: m
+    for m in (
+        Metric("success_rate", "SR", True),
+        Metric("episode_success", "ES", True),
+        Metric("sum_of_costs", "SOC", False),
+        Metric("makespan", "Makespan", False),
+        Metric("collisions", "Collisions", False),
+        Metric("obstacle_bumps", "Obstacle bumps", False),
+        Metric("gate_rate", "Gate rate (CommCost)", False),
+        Metric("messages_per_agent_step", "Messages / agent-step", False),
+        Metric("episode_length", "Episode length", False),
+    )
+}
+TASK_METRICS = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions")
+
+
+def episode_metrics(rollout: TensorDictBase) -> dict[str, torch.Tensor]:
+    """Metrics of every episode that ends inside ``rollout``.
+
+    Args:
+        rollout: a TorchRL rollout of shape ``(*B, T)`` (time last), as written by
+            ``env.rollout`` or a collector, with ``"next"`` entries from
+            :class:`ucmar.envs.PogemaEnv`.
+
+    Returns:
+        A dict of 1-D float tensors, one entry per finished episode (ordered by batch row,
+        then time); empty tensors when no episode ended.
+    """
+    rollout = rollout.reshape(-1, rollout.shape[-1]) if rollout.ndim > 1 else rollout[None]
+    nxt = rollout.get("next")
+    done = nxt.get(keys.TEAM_DONE).reshape(rollout.shape)
+    rows, times = torch.nonzero(done, as_tuple=True)
+    end = nxt[rows, times]
+    arrived = end.get(keys.ARRIVED).float()
+    n = arrived.shape[-1]
+    length = end.get(keys.STEP_COUNT).reshape(-1).float()
+    arrival = end.get(keys.ARRIVAL_STEP).float()
+    cost = torch.where(arrived.bool(), arrival, length[:, None])
+    any_arrived = arrived.any(-1)
+    last = torch.where(arrived.bool(), arrival, torch.zeros_like(arrival)).amax(-1) if n else length
+    out = {
+        "success_rate": arrived.mean(-1),
+        "episode_success": arrived.all(-1).float(),
+        "sum_of_costs": cost.sum(-1),
+        "makespan": torch.where(any_arrived, last, length),
+        "collisions": end.get(keys.COLLISIONS).sum(-1).float(),
+        "obstacle_bumps": end.get(keys.OBSTACLE_BUMPS).sum(-1).float(),
+        "episode_length": length,
+    }
+    if keys.GATE in rollout.keys(True):
+        out.update(_gate_metrics(rollout, done, rows, times))
+    return out
+
+
+def _gate_metrics(rollout, done, rows, times):
+    """Gate rate and messages per agent-step over each ended episode's steps."""
+    active = rollout.get(keys.ACTIVE).float()  # (R, T, N)
+    gate = rollout.get(keys.GATE).reshape(active.shape).float() * active
+    if keys.NEIGHBOUR_MASK in rollout.keys(True):
+        degree = rollout.get(keys.NEIGHBOUR_MASK).sum(-1).float()
+    else:
+        degree = torch.zeros_like(gate)
+    # episode index of every step within its row: steps after the k-th done belong to k
+    episode = torch.cumsum(done.long(), -1) - done.long()
+    gates, messages, steps = [], [], []
+    for r, t in zip(rows.tolist(), times.tolist()):
+        in_episode = episode[r] == episode[r, t]
+        steps.append(active[r, in_episode].sum())
+        gates.append(gate[r, in_episode].sum())
+        messages.append((gate[r, in_episode] * degree[r, in_episode]).sum())
+    steps = torch.stack(steps).clamp_min(1) if steps else torch.zeros(0)
+    return {
+        "gate_rate": torch.stack(gates) / steps if gates else torch.zeros(0),
+        "messages_per_agent_step": torch.stack(messages) / steps if messages else torch.zeros(0),
+    }
+
+
+def mean_and_interval(values, confidence: float = 0.95) -> tuple[float, float, float]:
+    """Mean and a two-sided Student-t confidence interval ``(mean, low, high)``.
+
+    With fewer than two values the interval collapses to the mean.
+    """
+    x = torch.as_tensor(values, dtype=torch.float64).reshape(-1)
+    if x.numel() == 0:
+        return (math.nan, math.nan, math.nan)
+    mean = x.mean().item()
+    if x.numel() < 2:
+        return (mean, mean, mean)
+    t = float(scipy.stats.t.ppf(0.5 + confidence / 2.0, x.numel() - 1))
+    half = t * x.std(unbiased=True).item() / math.sqrt(x.numel())
+    return (mean, mean - half, mean + half)
