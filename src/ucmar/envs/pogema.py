@@ -123,6 +123,10 @@ class PogemaBatch:
         self._bumps = np.zeros((nb, n), dtype=np.int64)
         self._steps = np.zeros(nb, dtype=np.int64)
         self._dist = np.zeros((nb, n, hp, wp), dtype=np.int64) if reward.shaping else None
+        # (B, H', W', S, S) windows over the padded grids: views, updated in place
+        s = self.observation_side
+        self._obst_windows = sliding_window_view(self._obst, (s, s), axis=(1, 2))
+        self._occ_windows = sliding_window_view(self._occ, (s, s), axis=(1, 2))
 
     @property
     def observation_side(self) -> int:
@@ -246,8 +250,8 @@ class PogemaBatch:
         b = np.arange(self.num_envs)[:, None]
         x, y = self._pos[..., 0] - r, self._pos[..., 1] - r  # window corners, padded grid
         obs = np.zeros((self.num_envs, self.num_agents, 3, s, s), dtype=np.float32)
-        obs[:, :, 0] = sliding_window_view(self._obst, (s, s), axis=(1, 2))[b, x, y]
-        obs[:, :, 1] = sliding_window_view(self._occ, (s, s), axis=(1, 2))[b, x, y]
+        obs[:, :, 0] = self._obst_windows[b, x, y]
+        obs[:, :, 1] = self._occ_windows[b, x, y]
         d = np.clip(self._pos - self._goal, -r, r)  # goal clipped onto the view border
         obs[b, np.arange(self.num_agents)[None, :], 2, r - d[..., 0], r - d[..., 1]] = 1.0
         return obs
@@ -368,8 +372,12 @@ class PogemaEnv(EnvBase):
                                    out["terminated"], out["truncated"], reward=out["reward"])
 
     def _to_tensordict(self, state, agent_term, agent_trunc, team_term, team_trunc, reward=None):
-        nb, n = self.core.num_envs, self.num_agents
         t = torch.from_numpy
+        if not self._batched:  # drop the slot dim in numpy: cheaper than squeezing a td
+            state = {k: v[0] for k, v in state.items()}
+            agent_term, agent_trunc = agent_term[0], agent_trunc[0]
+            team_term, team_trunc = team_term[0], team_trunc[0]
+            reward = None if reward is None else reward[0]
         group = {name: t(state[name]) for name in (
             "observation", "position", "goal", "active", "arrived", "arrival_step",
             "collisions", "obstacle_bumps")}
@@ -377,14 +385,15 @@ class PogemaEnv(EnvBase):
                      terminated=t(agent_term[..., None]), truncated=t(agent_trunc[..., None]))
         if reward is not None:
             group["reward"] = t(reward[..., None])
-        td = TensorDict(
-            {keys.GROUP: TensorDict(group, batch_size=[nb, n]),
-             "step_count": t(state["step_count"][:, None]),
-             "done": t((team_term | team_trunc)[:, None]),
-             "terminated": t(team_term[:, None]), "truncated": t(team_trunc[:, None])},
-            batch_size=[nb], device=self.device,
+        root = self.batch_size
+        return TensorDict(
+            {keys.GROUP: TensorDict(group, batch_size=(*root, self.num_agents)),
+             "step_count": t(np.asarray(state["step_count"])[..., None]),
+             "done": t(np.asarray(team_term | team_trunc)[..., None]),
+             "terminated": t(np.asarray(team_term)[..., None]),
+             "truncated": t(np.asarray(team_trunc)[..., None])},
+            batch_size=root, device=self.device,
         )
-        return td if self._batched else td.squeeze(0)
 
     def instance(self, slot: int = 0) -> MapInstance:
         return self.core.instance(slot)
