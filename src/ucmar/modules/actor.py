@@ -1,0 +1,142 @@
+"""Builder composing the actor: encoder -> [core] -> [neighbours] -> gate -> messenger ->
+fusion -> head, wrapped in a TorchRL :class:`~torchrl.modules.ProbabilisticActor`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torch.distributions import Categorical
+from torchrl.modules import ProbabilisticActor
+
+from ucmar import keys
+from ucmar.modules.encoder import ObservationEncoder
+from ucmar.modules.fusion import MessageFusion
+from ucmar.modules.gates import ConstantGate, IC3NetGate, RandomGate, StudentGate
+from ucmar.modules.heads import PolicyHead
+from ucmar.modules.messenger import (
+    AttentionMessenger,
+    IC3NetAggregator,
+    TarMACMessenger,
+    ZeroMessenger,
+)
+from ucmar.modules.neighbours import NeighbourSelector
+from ucmar.modules.recurrent import RecurrentCore
+
+MESSENGERS = ("none", "attention", "tarmac", "ic3net")
+GATES = ("constant", "random", "student", "ic3net")
+
+@dataclass
+class ActorParts:
+    """What :func:`build_actor` returns.
+
+    Attributes:
+        actor: the :class:`ProbabilisticActor` (Categorical over ``logits``; writes
+            ``("agents", "action")`` and ``("agents", "sample_log_prob")``).
+        trunk: :class:`TensorDictSequential` from the observation to ``z_fuse`` (what a
+            critic reading ``z_obs`` / ``z_fuse`` must run first, e.g. for GAE on ``next``).
+        encoder, core, selector, gate, messenger, fusion, head: the pieces (``core`` and
+            ``selector`` may be None). ``head`` and ``fusion`` feed :class:`TeacherGateLoss`.
+    """
+
+    actor: ProbabilisticActor
+    trunk: TensorDictSequential
+    encoder: ObservationEncoder
+    core: RecurrentCore | None
+    selector: NeighbourSelector | None
+    gate: TensorDictModuleBase
+    messenger: TensorDictModuleBase
+    fusion: MessageFusion
+    head: PolicyHead
+
+
+def _make_gate(gate: str, d: int, gate_value: float, gate_p: float, tau_g: float):
+    if gate == "constant":
+        return ConstantGate(gate_value)
+    if gate == "random":
+        return RandomGate(gate_p)
+    if gate == "student":
+        return StudentGate(d, hidden=d, threshold=tau_g)
+    return IC3NetGate(d)
+
+
+def _make_messenger(messenger: str, d: int, d_msg: int, rounds: int, tarmac_neighbours: bool):
+    if messenger == "none":
+        return ZeroMessenger(d_msg)
+    if messenger == "attention":
+        return AttentionMessenger(d, d_msg=d_msg)
+    if messenger == "tarmac":
+        return TarMACMessenger(d, d_msg=d_msg, rounds=rounds, use_neighbours=tarmac_neighbours)
+    return IC3NetAggregator(d, d_msg=d_msg)
+
+
+def build_actor(
+    messenger: str = "attention",
+    gate: str = "student",
+    *,
+    gate_value: float = 1.0,
+    gate_p: float = 0.5,
+    tau_g: float = 0.5,
+    rounds: int = 2,
+    radius: float | None = None,
+    top_k: int | None = None,
+    distance: str = "chebyshev",
+    tarmac_neighbours: bool = False,
+    d: int = 64,
+    conv_channels: int = 32,
+    message_dim: int = 64,
+    recurrent: str | None = None,
+    in_channels: int = 3,
+    obs_size: int = 11,
+    n_actions: int = 5,
+    action_spec=None,
+) -> ActorParts:
+    """Compose an actor for one communication strategy (the presets of the paper's seven
+    are the YAML files of ``conf/comm``, see :func:`ucmar.strategies.build_strategy`).
+
+    The neighbour selector is built for ``messenger="attention"`` (and for TarMAC with
+    ``tarmac_neighbours=True``); TarMAC and IC3Net otherwise range over all active agents
+    as in their originals. The gate runs before the messenger because IC3Net's aggregator
+    masks senders with it (the student gate depends on ``z_obs`` only, so the order does
+    not matter for it).
+
+    Args:
+        messenger: ``"none"``, ``"attention"``, ``"tarmac"`` or ``"ic3net"``.
+        gate: ``"constant"`` (``gate_value``), ``"random"`` (``gate_p``), ``"student"``
+            (threshold ``tau_g``) or ``"ic3net"``.
+        rounds: TarMAC rounds.
+        radius, top_k, distance: :class:`NeighbourSelector` options.
+        tarmac_neighbours: restrict TarMAC to the selected neighbours (plus itself).
+        d: size of ``z_obs`` (and of ``z_fuse``, and of the recurrent state).
+        conv_channels: encoder conv channels.
+        message_dim: size of ``Msg``.
+        recurrent: None, ``"gru"`` or ``"lstm"`` (:class:`RecurrentCore` over ``z_obs``).
+        in_channels, obs_size, n_actions: observation channels, side ``S``, actions.
+        action_spec: optional action spec handed to the :class:`ProbabilisticActor`.
+    """
+    if messenger not in MESSENGERS:
+        raise ValueError(f"messenger={messenger!r} is not one of {MESSENGERS}")
+    if gate not in GATES:
+        raise ValueError(f"gate={gate!r} is not one of {GATES}")
+    encoder = ObservationEncoder(in_channels, obs_size, d, conv_channels)
+    core = RecurrentCore(d, cell=recurrent) if recurrent is not None else None
+    needs_selector = messenger == "attention" or (messenger == "tarmac" and tarmac_neighbours)
+    selector = NeighbourSelector(radius, top_k, distance) if needs_selector else None
+    gate_module = _make_gate(gate, d, gate_value, gate_p, tau_g)
+    messenger_module = _make_messenger(messenger, d, message_dim, rounds, tarmac_neighbours)
+    fusion = MessageFusion(d, d_msg=message_dim)
+    head = PolicyHead(d, n_actions, hidden=d)
+    pieces = [encoder, core, selector, gate_module, messenger_module, fusion]
+    trunk = TensorDictSequential(*(p for p in pieces if p is not None))
+    actor = ProbabilisticActor(
+        TensorDictSequential(trunk, head),
+        in_keys=[keys.LOGITS],
+        out_keys=[keys.ACTION],
+        spec=action_spec,
+        distribution_class=Categorical,
+        return_log_prob=True,
+        log_prob_key=keys.SAMPLE_LOG_PROB,
+    )
+    return ActorParts(
+        actor, trunk, encoder, core, selector, gate_module, messenger_module, fusion, head
+    )

@@ -1,0 +1,49 @@
+"""Policy head ``pi = Categorical(logits = head(z_fuse))`` (paper Eq. 23)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch import nn
+
+from ucmar import keys
+
+
+class PolicyHead(TensorDictModuleBase):
+    """MLP from the fused representation to action logits, shared across agents.
+
+    ``Linear(d, hidden) -> ELU -> Linear(hidden, n_actions)``. Feed ``logits`` to a
+    :class:`torchrl.modules.ProbabilisticActor` with ``distribution_class=Categorical``.
+    :meth:`logits` is the same map on a tensor, for the teacher's ``head(z_obs)`` and
+    ``head(z_full)`` (Eq. 24, 26).
+
+    Keys:
+        in: ``z_fuse`` ``(*B, N, d)``.
+        out: ``logits`` ``(*B, N, n_actions)``.
+    """
+
+    def __init__(
+        self,
+        d: int = 64,
+        n_actions: int = 5,
+        hidden: int = 64,
+        *,
+        in_keys: Sequence[NestedKey] = (keys.Z_FUSE,),
+        out_keys: Sequence[NestedKey] = (keys.LOGITS,),
+    ) -> None:
+        super().__init__()
+        self.in_keys = list(in_keys)
+        self.out_keys = list(out_keys)
+        self.net = nn.Sequential(nn.Linear(d, hidden), nn.ELU(), nn.Linear(hidden, n_actions))
+
+    def logits(self, z: torch.Tensor) -> torch.Tensor:
+        """``(*B, N, d)`` -> ``(*B, N, n_actions)``."""
+        return self.net(z)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict.set(self.out_keys[0], self.logits(tensordict.get(self.in_keys[0])))
+        return tensordict

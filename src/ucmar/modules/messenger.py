@@ -1,0 +1,252 @@
+"""Message aggregation: ucmar's neighbour attention (Eq. 15-18) and the baselines' messengers.
+
+All messengers write ``message`` ``(*B, N, d_msg)``, the incoming message ``Msg_i``, and
+give an inactive receiver exactly 0. The gate is applied later, by the fusion (Eq. 20/22),
+except for :class:`IC3NetAggregator`, whose sender mask is part of the aggregation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch import nn
+
+from ucmar import keys
+from ucmar.modules.neighbours import active_mask, gather_agents
+
+
+def masked_softmax(scores: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Softmax over the last dim restricted to ``mask``; a row with no True gives all 0.
+
+    Masked scores are replaced by the dtype's lowest finite value (never ``-inf``, so a fully
+    masked row is a finite uniform softmax), and the weights of masked entries are then set
+    to 0 with ``where``: forward and backward stay finite, and empty rows get exact zeros.
+    """
+    filled = scores.masked_fill(~mask, torch.finfo(scores.dtype).min)
+    return torch.where(mask, torch.softmax(filled, dim=-1), 0.0)
+
+
+class _Messenger(TensorDictModuleBase):
+    def __init__(self, in_keys: Sequence[NestedKey], out_keys: Sequence[NestedKey]) -> None:
+        super().__init__()
+        self.in_keys = list(in_keys)
+        self.out_keys = list(out_keys)
+
+
+class AttentionMessenger(_Messenger):
+    """Scaled dot-product attention over the selected neighbours (Eq. 15-18).
+
+    ``msg_i = W_msg z_i``, ``q_i = W_q z_i`` (Eq. 15); ``k_j = W_k msg_j``,
+    ``v_j = W_v msg_j`` (Eq. 16); ``alpha_ij = softmax_{j in N_i}(q_i . k_j / sqrt(d_k))``
+    (Eq. 17) over the valid slots only; ``Msg_i = sum_j alpha_ij v_j`` (Eq. 18). All four
+    projections are bias-free, as in the equations. An agent with no valid slot gets exactly
+    0, with finite gradients.
+
+    Keys:
+        in: ``z_obs`` ``(*B, N, d)``, ``neighbours`` int64 ``(*B, N, k)``,
+        ``neighbour_mask`` bool ``(*B, N, k)``.
+        out: ``message`` ``(*B, N, d_msg)``.
+
+    Args:
+        d: size of ``z_obs``.
+        d_msg: size of the draft message and of the value (default ``d``).
+        d_k: size of queries and keys (default ``d``).
+    """
+
+    def __init__(
+        self,
+        d: int = 64,
+        d_msg: int | None = None,
+        d_k: int | None = None,
+        *,
+        in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.NEIGHBOURS, keys.NEIGHBOUR_MASK),
+        out_keys: Sequence[NestedKey] = (keys.MESSAGE,),
+    ) -> None:
+        super().__init__(in_keys, out_keys)
+        d_msg = d_msg or d
+        d_k = d_k or d
+        self.d_k = d_k
+        self.w_msg = nn.Linear(d, d_msg, bias=False)
+        self.w_q = nn.Linear(d, d_k, bias=False)
+        self.w_k = nn.Linear(d_msg, d_k, bias=False)
+        self.w_v = nn.Linear(d_msg, d_msg, bias=False)
+
+    def attend(
+        self, z_obs: torch.Tensor, neighbours: torch.Tensor, mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Returns ``Msg`` ``(*B, N, d_msg)`` and the weights ``alpha`` ``(*B, N, k)``."""
+        draft = self.w_msg(z_obs)
+        query = self.w_q(z_obs)
+        key_value = torch.cat([self.w_k(draft), self.w_v(draft)], dim=-1)
+        key_nb, value_nb = gather_agents(key_value, neighbours).split(
+            [self.d_k, draft.shape[-1]], dim=-1
+        )  # (*B, N, k, d_k), (*B, N, k, d_msg)
+        scores = (key_nb @ query.unsqueeze(-1)).squeeze(-1) / math.sqrt(self.d_k)
+        alpha = masked_softmax(scores, mask)
+        message = (alpha.unsqueeze(-2) @ value_nb).squeeze(-2)
+        return message, alpha
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        z, neighbours, mask = (tensordict.get(key) for key in self.in_keys[:3])
+        tensordict.set(self.out_keys[0], self.attend(z, neighbours, mask)[0])
+        return tensordict
+
+
+class TarMACMessenger(_Messenger):
+    """TarMAC's targeted multi-round attention (Das et al., 2019), the ``tarmac`` baseline.
+
+    Round ``r`` (``r = 1..R``) from hidden states ``h`` (``h^1 = z_obs``): signature
+    ``k_j = W_k^r h_j``, value ``v_j = W_v^r h_j``, query ``q_i = W_q^r h_i``; ``alpha_ij``
+    is a softmax of ``q_i . k_j / sqrt(d_k)`` over the allowed senders ``j``: every active
+    agent, the receiver itself included (or, with ``use_neighbours``, the receiver and its
+    selected neighbours); ``c_i^r = sum_j alpha_ij v_j``. Between rounds the hidden state
+    is updated, ``h <- h + tanh(W_u^r c^r)``; the output ``Msg_i`` is the last round's
+    ``c_i^R``. Each round has its own parameters. Inactive receivers get exactly 0.
+
+    Keys:
+        in: ``z_obs`` ``(*B, N, d)``, ``active`` bool ``(*B, N)`` (optional), and with
+        ``use_neighbours`` ``neighbours`` ``(*B, N, k)``, ``neighbour_mask`` ``(*B, N, k)``.
+        out: ``message`` ``(*B, N, d_msg)``.
+    """
+
+    def __init__(
+        self,
+        d: int = 64,
+        d_msg: int | None = None,
+        d_k: int | None = None,
+        rounds: int = 2,
+        use_neighbours: bool = False,
+        *,
+        in_keys: Sequence[NestedKey] = (
+            keys.Z_OBS,
+            keys.ACTIVE,
+            keys.NEIGHBOURS,
+            keys.NEIGHBOUR_MASK,
+        ),
+        out_keys: Sequence[NestedKey] = (keys.MESSAGE,),
+    ) -> None:
+        if rounds < 1:
+            raise ValueError(f"rounds must be >= 1, got rounds={rounds!r}")
+        in_keys = list(in_keys) if use_neighbours else list(in_keys)[:2]
+        super().__init__(in_keys, out_keys)
+        d_msg = d_msg or d
+        d_k = d_k or d
+        self.d_k = d_k
+        self.rounds = rounds
+        self.use_neighbours = use_neighbours
+        self.w_q = nn.ModuleList(nn.Linear(d, d_k, bias=False) for _ in range(rounds))
+        self.w_k = nn.ModuleList(nn.Linear(d, d_k, bias=False) for _ in range(rounds))
+        self.w_v = nn.ModuleList(nn.Linear(d, d_msg, bias=False) for _ in range(rounds))
+        self.w_u = nn.ModuleList(nn.Linear(d_msg, d, bias=False) for _ in range(rounds - 1))
+
+    def allowed(
+        self,
+        active: torch.Tensor,
+        neighbours: torch.Tensor | None = None,
+        neighbour_mask: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Bool ``(*B, N, N)``: receiver ``i`` (row) may attend to sender ``j`` (column)."""
+        n = active.shape[-1]
+        allowed = active.unsqueeze(-1) & active.unsqueeze(-2)
+        if neighbours is not None:
+            eye = torch.eye(n, dtype=torch.bool, device=active.device)
+            counts = torch.zeros(
+                (*neighbours.shape[:-1], n), dtype=torch.long, device=active.device
+            )
+            linked = counts.scatter_add_(-1, neighbours, neighbour_mask.long()) > 0
+            allowed = allowed & (linked | eye)
+        return allowed
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        h = tensordict.get(self.in_keys[0])
+        active = active_mask(tensordict, self.in_keys[1], h.shape[:-1])
+        if self.use_neighbours:
+            nbrs, nmask = tensordict.get(self.in_keys[2]), tensordict.get(self.in_keys[3])
+            allowed = self.allowed(active, nbrs, nmask)
+        else:
+            allowed = self.allowed(active)
+        scale = 1.0 / math.sqrt(self.d_k)
+        for r in range(self.rounds):
+            query, key, value = self.w_q[r](h), self.w_k[r](h), self.w_v[r](h)
+            alpha = masked_softmax((query @ key.transpose(-1, -2)) * scale, allowed)
+            message = alpha @ value  # (*B, N, d_msg)
+            if r < self.rounds - 1:
+                h = h + torch.tanh(self.w_u[r](message))
+        tensordict.set(self.out_keys[0], message)
+        return tensordict
+
+
+class IC3NetAggregator(_Messenger):
+    """IC3Net's gated mean of the other agents' hidden states (Singh et al., 2019).
+
+    ``Msg_i = C( g_i * sum_{j != i, j active} g_j h_j / max(N_alive - 1, 1) )`` where
+    ``g`` is the hard IC3Net gate (sender mask for ``j``, receiver mask for ``i``),
+    ``N_alive`` the number of active agents of the environment, ``h`` the agent state
+    (``z_obs``, which is the recurrent state when the recurrent core is on), and ``C`` a
+    bias-free linear map (IC3Net's communication matrix; ``project=False`` drops it).
+    Linear in ``N``: the sum over senders is a total minus the receiver's own term.
+
+    Keys:
+        in: ``z_obs`` ``(*B, N, d)``, ``gate`` ``(*B, N, 1)``, ``active`` bool ``(*B, N)``
+        (optional).
+        out: ``message`` ``(*B, N, d_msg)``.
+    """
+
+    def __init__(
+        self,
+        d: int = 64,
+        d_msg: int | None = None,
+        project: bool = True,
+        *,
+        in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.GATE, keys.ACTIVE),
+        out_keys: Sequence[NestedKey] = (keys.MESSAGE,),
+    ) -> None:
+        super().__init__(in_keys, out_keys)
+        d_msg = d_msg or d
+        if not project and d_msg != d:
+            raise ValueError(f"project=False needs d_msg == d, got d_msg={d_msg}, d={d}")
+        self.comm = nn.Linear(d, d_msg, bias=False) if project else nn.Identity()
+
+    def aggregate(self, h: torch.Tensor, gate: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
+        """``h`` ``(*B, N, d)``, ``gate`` ``(*B, N, 1)``, ``active`` bool ``(*B, N)`` -> Msg."""
+        on = gate * active.unsqueeze(-1).to(h.dtype)  # (*B, N, 1)
+        sent = on * h
+        others = sent.sum(-2, keepdim=True) - sent
+        n_alive = active.sum(-1, keepdim=True).unsqueeze(-1).to(h.dtype)  # (*B, 1, 1)
+        return self.comm(on * others / (n_alive - 1).clamp_min(1))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        h = tensordict.get(self.in_keys[0])
+        gate = tensordict.get(self.in_keys[1])
+        active = active_mask(tensordict, self.in_keys[2], h.shape[:-1])
+        tensordict.set(self.out_keys[0], self.aggregate(h, gate, active))
+        return tensordict
+
+
+class ZeroMessenger(_Messenger):
+    """No communication (the ``none`` strategy): ``Msg = 0`` exactly.
+
+    Keys:
+        in: ``z_obs`` ``(*B, N, d)`` (for its shape).
+        out: ``message`` ``(*B, N, d_msg)`` of zeros.
+    """
+
+    def __init__(
+        self,
+        d_msg: int = 64,
+        *,
+        in_keys: Sequence[NestedKey] = (keys.Z_OBS,),
+        out_keys: Sequence[NestedKey] = (keys.MESSAGE,),
+    ) -> None:
+        super().__init__(in_keys, out_keys)
+        self.d_msg = d_msg
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        z = tensordict.get(self.in_keys[0])
+        tensordict.set(self.out_keys[0], z.new_zeros((*z.shape[:-1], self.d_msg)))
+        return tensordict

@@ -1,0 +1,133 @@
+"""Optional recurrent core over ``z_obs`` (off by default; IC3Net and TarMAC use it)."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import TensorDictPrimer
+
+from ucmar import keys
+
+CELLS = ("gru", "lstm")
+
+
+def _as_tuple(key: NestedKey) -> tuple[str, ...]:
+    return (key,) if isinstance(key, str) else tuple(key)
+
+
+def set_next(tensordict: TensorDictBase, key: NestedKey, value: torch.Tensor) -> None:
+    """Write ``("next", *key)``; a missing ``("next", group)`` gets the batch size of ``group``
+    (e.g. ``(*B, N)`` for ``"agents"``), so it merges cleanly with the environment's ``next``."""
+    key = _as_tuple(key)
+    parent = ("next", *key[:-1])
+    if len(key) > 1 and tensordict.get(parent, None) is None:
+        group = tensordict.get(key[:-1], None)
+        tensordict.set(parent, group.empty() if group is not None else tensordict.empty())
+    tensordict.set(("next", *key), value)
+
+
+class RecurrentCore(TensorDictModuleBase):
+    """A GRU or LSTM cell applied per agent, one environment step per call.
+
+    ``h_t = Cell(x_t, h_{t-1})`` with ``h_{t-1}`` read from ``hidden`` (zeros when the key
+    is absent) and reset to 0 where ``is_init`` is True (TorchRL's ``InitTracker``,
+    ``(*B, 1)`` at the root or ``(*B, N, 1)`` per agent). ``h_t`` is written both as the
+    output (by default over ``z_obs``, so every later module sees the recurrent feature
+    and the gate stays a function of the agent's own history) and to ``("next", hidden)``,
+    which TorchRL's ``step_mdp`` turns into the next step's ``hidden``, as TorchRL's
+    ``GRUModule`` / ``LSTMModule`` do in their step-wise mode.
+
+    Only the step-wise mode exists: a PPO loss that recomputes the actor on stored rollouts
+    feeds each step its stored ``hidden``, so gradients do not flow through time (BPTT of
+    length 1). Environments need :meth:`make_tensordict_primer` so that ``hidden`` is part
+    of the specs and reset to zeros.
+
+    Keys:
+        in: ``z_obs`` ``(*B, N, d)``, ``hidden`` ``(*B, N, H)`` (and ``cell`` for the LSTM),
+        ``is_init`` bool (optional).
+        out: ``z_obs`` ``(*B, N, H)`` (``out_key``), ``("next", "agents", "hidden")`` (and
+        ``("next", "agents", "cell")``).
+
+    Args:
+        d: input size.
+        hidden: state size ``H`` (default ``d``; keep it ``d`` when writing over ``z_obs``).
+        cell: ``"gru"`` or ``"lstm"``.
+    """
+
+    def __init__(
+        self,
+        d: int = 64,
+        hidden: int | None = None,
+        cell: str = "gru",
+        *,
+        in_key: NestedKey = keys.Z_OBS,
+        out_key: NestedKey = keys.Z_OBS,
+        hidden_key: NestedKey = keys.HIDDEN,
+        cell_key: NestedKey = keys.CELL,
+        is_init_key: NestedKey = keys.IS_INIT,
+    ) -> None:
+        super().__init__()
+        if cell not in CELLS:
+            raise ValueError(f"cell={cell!r} is not one of {CELLS}")
+        hidden = hidden or d
+        self.hidden_size = hidden
+        self.cell_type = cell
+        self.cell = nn.GRUCell(d, hidden) if cell == "gru" else nn.LSTMCell(d, hidden)
+        self.state_keys = [hidden_key] if cell == "gru" else [hidden_key, cell_key]
+        self.in_keys = [in_key, *self.state_keys, is_init_key]
+        self.out_keys = [out_key, *(("next", *_as_tuple(key)) for key in self.state_keys)]
+        self.is_init_key = is_init_key
+
+    def _reset_mask(self, tensordict: TensorDictBase, lead: torch.Size) -> torch.Tensor | None:
+        """Bool ``(*B, N, 1)`` or None."""
+        is_init = tensordict.get(self.is_init_key, None)
+        if is_init is None:
+            return None
+        is_init = is_init.to(torch.bool)
+        if is_init.dim() == len(lead):  # (*B, 1) at the root: one flag per environment
+            is_init = is_init.unsqueeze(-2)
+        return is_init.expand(*lead, 1)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        x = tensordict.get(self.in_keys[0])
+        lead = x.shape[:-1]
+        reset = self._reset_mask(tensordict, lead)
+        states = []
+        for key in self.state_keys:
+            state = tensordict.get(key, None)
+            if state is None:
+                state = x.new_zeros((*lead, self.hidden_size))
+            elif reset is not None:
+                state = torch.where(reset, torch.zeros_like(state), state)
+            states.append(state.reshape(-1, self.hidden_size))
+        flat_x = x.reshape(-1, x.shape[-1])
+        new = (
+            self.cell(flat_x, states[0])
+            if self.cell_type == "gru"
+            else self.cell(flat_x, tuple(states))
+        )
+        new = (new,) if self.cell_type == "gru" else new
+        new = [s.reshape(*lead, self.hidden_size) for s in new]
+        tensordict.set(self.out_keys[0], new[0])
+        for key, value in zip(self.state_keys, new):
+            set_next(tensordict, key, value)
+        return tensordict
+
+    def make_tensordict_primer(self, n_agents: int) -> TensorDictPrimer:
+        """A transform that puts zeroed ``hidden`` (and ``cell``) ``(N, H)`` per agent into
+        the environment's specs and reset output."""
+        groups: dict[tuple, dict] = {}
+        for key in self.state_keys:
+            key = _as_tuple(key)
+            groups.setdefault(key[:-1], {})[key[-1]] = Unbounded(shape=(n_agents, self.hidden_size))
+        spec = Composite()
+        for group, leaves in groups.items():
+            if group:
+                spec[group] = Composite(leaves, shape=(n_agents,))
+            else:
+                spec.update(Composite(leaves))
+        return TensorDictPrimer(spec, reset_key=None)

@@ -1,0 +1,175 @@
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs import InitTracker, TransformedEnv
+from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
+
+from ucmar import keys
+from ucmar.losses import TeacherGateLoss
+from ucmar.modules import (
+    RecurrentCore,
+    ResidualQuantileCritic,
+    build_actor,
+    replay_stochastic,
+)
+from ucmar.strategies import STRATEGIES, build_strategy
+
+SMALL = dict(d=16, message_dim=8, conv_channels=4)
+
+
+@pytest.mark.parametrize("name", sorted(STRATEGIES))
+def test_every_strategy_runs_with_leading_dims(name, agent_td):
+    parts = build_strategy(name, **SMALL)
+    td = parts.actor(agent_td(batch=(2, 3), n=4))
+    assert td.get(keys.LOGITS).shape == (2, 3, 4, 5)
+    assert td.get(keys.ACTION).shape == (2, 3, 4)
+    assert td.get(keys.SAMPLE_LOG_PROB).shape == (2, 3, 4)
+    for key in (keys.GATE, keys.GATE_PROB, keys.GATE_WEIGHT):
+        assert td.get(key).shape == (2, 3, 4, 1)
+    assert td.get(keys.Z_FUSE).shape == td.get(keys.Z_OBS).shape == (2, 3, 4, 16)
+    if name == "ic3net":
+        assert td.get(keys.GATE_LOG_PROB).shape == (2, 3, 4)
+
+
+def test_none_strategy_is_exactly_local(agent_td):
+    parts = build_strategy("none", **SMALL)
+    td = parts.actor(agent_td(n=5))
+    assert torch.equal(td.get(keys.Z_FUSE), td.get(keys.Z_OBS))
+    assert td.get(keys.GATE).eq(0).all()
+
+
+def test_strategy_presets_match_the_table():
+    assert build_strategy("ucmar").selector.top_k == 4
+    assert build_strategy("always").selector.top_k is None
+    assert build_strategy("random", gate_p=0.25).gate.p == 0.25
+    assert build_strategy("tarmac").messenger.rounds == 2
+    assert build_strategy("ic3net").selector is None
+    assert build_strategy("none").selector is None
+    with pytest.raises(ValueError, match="'bogus' has no preset; expected one of"):
+        build_strategy("bogus")
+    with pytest.raises(ValueError, match="transformer"):
+        build_actor(messenger="transformer")
+    with pytest.raises(ValueError, match="always_on"):
+        build_actor(gate="always_on")
+
+
+# positions (0, 2^a): every agent's distances to the others are all different, so top-k has
+# no ties and the selection is permutation equivariant
+POSITIONS = torch.tensor([[0, 1], [0, 2], [0, 4], [0, 8], [0, 16], [0, 32]])
+
+
+@pytest.mark.parametrize(
+    "name, overrides",
+    [
+        ("ucmar", dict(radius=10.0, top_k=2)),
+        ("always", dict(radius=10.0)),
+        ("tarmac", {}),
+        ("ic3net", {}),
+    ],
+)
+def test_actor_logits_permutation_equivariant(name, overrides, agent_td):
+    torch.manual_seed(0)
+    parts = build_strategy(name, **SMALL, **overrides)
+    active = torch.tensor([[True, True, False, True, True, True]])
+    td = agent_td(batch=(1,), n=6, positions=POSITIONS[None], active=active, seed=5)
+    perm = torch.tensor([4, 2, 0, 5, 1, 3])
+    permuted = td.clone()
+    agents = permuted.get("agents")
+    permuted.set("agents", agents[:, perm])
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        out = parts.actor(td)
+        out_perm = parts.actor(permuted)
+    assert torch.allclose(out_perm.get(keys.LOGITS), out.get(keys.LOGITS)[:, perm], atol=1e-5)
+    assert torch.equal(out_perm.get(keys.GATE), out.get(keys.GATE)[:, perm])
+
+
+@pytest.mark.parametrize("name", sorted(STRATEGIES))
+@pytest.mark.parametrize("case", ["no_neighbours", "one_agent", "all_inactive"])
+def test_no_nan_in_degenerate_cases(name, case, agent_td):
+    torch.manual_seed(0)
+    overrides = dict(radius=0.0) if name in ("ucmar", "always", "random", "nearest") else {}
+    parts = build_strategy(name, **SMALL, **overrides)
+    if case == "no_neighbours":
+        td = agent_td(n=4, positions=torch.tensor([[[0, 0], [0, 2], [0, 4], [0, 6]]] * 2))
+        if name in ("tarmac", "ic3net"):  # global messengers: one active agent per env
+            td.set(keys.ACTIVE, torch.tensor([[True, False, False, False]] * 2))
+    elif case == "one_agent":
+        td = agent_td(n=1)
+    else:
+        td = agent_td(n=3, active=torch.zeros(2, 3, dtype=torch.bool))
+    out = parts.actor(td)
+    critic = ResidualQuantileCritic(d=16, n_quantiles=4, centralised=True)
+    critic(out)
+    teacher = TeacherGateLoss(parts.head, parts.fusion)
+    losses = teacher(out)
+    for key in (keys.LOGITS, keys.MESSAGE, keys.Z_FUSE, keys.QUANTILES):
+        assert torch.isfinite(out.get(key)).all(), key
+    if name not in ("tarmac",):  # tarmac includes the receiver itself
+        assert torch.equal(out.get(keys.MESSAGE), torch.zeros_like(out.get(keys.MESSAGE)))
+    total = out.get(keys.LOGITS).sum() + out.get(keys.QUANTILES).sum() + losses["loss_gate"]
+    total = total + out.get(keys.MESSAGE).pow(2).sum()
+    total.backward()
+    for param in [*parts.actor.parameters(), *critic.parameters()]:
+        assert param.grad is None or torch.isfinite(param.grad).all()
+
+
+@pytest.mark.parametrize("name", ["random", "ic3net"])
+def test_stochastic_gates_replay_collected_forward(name, agent_td):
+    torch.manual_seed(0)
+    parts = build_strategy(name, **SMALL, **({"radius": None} if name == "random" else {}))
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        batch = parts.actor(agent_td(batch=(4,), n=16, seed=2))
+    action, log_prob = batch.get(keys.ACTION), batch.get(keys.SAMPLE_LOG_PROB)
+    with replay_stochastic():
+        dist = parts.actor.get_dist(batch.clone())
+    assert torch.allclose(dist.log_prob(action), log_prob, atol=1e-5)
+    torch.manual_seed(123)
+    fresh = parts.actor.get_dist(batch.clone())  # without replay the gates are redrawn
+    assert not torch.allclose(fresh.log_prob(action), log_prob, atol=1e-5)
+
+
+def test_recurrent_state_carries_and_resets_in_a_rollout(toy_env_cls):
+    torch.manual_seed(0)
+    parts = build_strategy("ucmar", recurrent="gru", **SMALL)
+    env = TransformedEnv(toy_env_cls(n_agents=3, max_steps=4), InitTracker())
+    env.append_transform(parts.core.make_tensordict_primer(3))
+    check_env_specs(env)
+    with torch.no_grad():
+        rollout = env.rollout(10, parts.actor, break_when_any_done=False)
+    hidden = rollout.get(keys.HIDDEN)
+    next_hidden = rollout.get(("next", *keys.HIDDEN))
+    is_init = rollout.get("is_init").squeeze(-1)
+    assert is_init.tolist() == [True, False, False, False] * 2 + [True, False]
+    for t in range(9):
+        if is_init[t + 1]:
+            assert hidden[t + 1].eq(0).all()
+        else:
+            assert torch.equal(hidden[t + 1], next_hidden[t])
+            assert hidden[t + 1].abs().sum() > 0
+    # the policy's features are the recurrent output, which is the next hidden state
+    assert torch.equal(rollout.get(keys.Z_OBS), next_hidden)
+
+
+@pytest.mark.parametrize("cell", ["gru", "lstm"])
+def test_recurrent_core_is_init_resets_state(cell):
+    torch.manual_seed(0)
+    core = RecurrentCore(d=4, cell=cell)
+    x = torch.randn(2, 3, 4)
+    state = {key[-1]: torch.randn(2, 3, 4) for key in core.state_keys}
+    td = TensorDict(
+        {
+            "agents": TensorDict({"z_obs": x, **state}, [2, 3]),
+            "is_init": torch.tensor([[True], [False]]),
+        },
+        [2],
+    )
+    out = core(td.clone())
+    fresh = core(TensorDict({"agents": TensorDict({"z_obs": x}, [2, 3])}, [2]))  # no state: zeros
+    carried = core(TensorDict({"agents": TensorDict({"z_obs": x, **state}, [2, 3])}, [2]))
+    assert torch.allclose(out.get(keys.Z_OBS)[0], fresh.get(keys.Z_OBS)[0])
+    assert torch.allclose(out.get(keys.Z_OBS)[1], carried.get(keys.Z_OBS)[1])
+    assert not torch.allclose(out.get(keys.Z_OBS)[1], fresh.get(keys.Z_OBS)[1])
+    assert torch.equal(out.get(("next", *keys.HIDDEN)), out.get(keys.Z_OBS))
+    assert out.get(("next", "agents")).batch_size == (2, 3)
+    with pytest.raises(ValueError, match="rnn"):
+        RecurrentCore(cell="rnn")

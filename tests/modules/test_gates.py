@@ -1,0 +1,225 @@
+import math
+import warnings
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from ucmar import keys
+from ucmar.modules import (
+    ConstantGate,
+    IC3NetGate,
+    RandomGate,
+    StudentGate,
+    execution_mode,
+    replay_enabled,
+    replay_stochastic,
+)
+from ucmar.strategies import build_strategy
+
+
+def z_td(z, active=None):
+    lead = z.shape[:-1]
+    fields = {"z_obs": z}
+    if active is not None:
+        fields["active"] = active
+    return TensorDict({"agents": TensorDict(fields, list(lead))}, list(lead[:-1]))
+
+
+def constant_student(bias, threshold=0.5, hard=None):
+    gate = StudentGate(d=4, hidden=3, threshold=threshold, hard=hard)
+    with torch.no_grad():
+        gate.net[-1].weight.zero_()
+        gate.net[-1].bias.fill_(bias)
+    return gate
+
+
+def test_exploration_type_default_is_none_and_resolution():
+    # torchrl 0.15: no exploration type outside set_exploration_type
+    from torchrl.envs.utils import exploration_type
+
+    assert exploration_type() is None
+    assert execution_mode(None) is False
+    for kind, hard in [
+        (ExplorationType.DETERMINISTIC, True),
+        (ExplorationType.MODE, True),
+        (ExplorationType.MEAN, True),
+        (ExplorationType.RANDOM, False),
+    ]:
+        with set_exploration_type(kind):
+            assert execution_mode(None) is hard
+            assert execution_mode(True) is True and execution_mode(False) is False
+
+
+def test_student_hard_gate_is_threshold_rule():
+    z = torch.randn(2, 3, 4)
+    # sigmoid(0) = 0.5 is not > 0.5: closed; sigmoid(0.1) > 0.5: open
+    for bias, expected in [(0.0, 0.0), (0.1, 1.0), (-0.1, 0.0)]:
+        td = constant_student(bias)(z_td(z))
+        assert torch.allclose(
+            td.get(keys.GATE_PROB), torch.full((2, 3, 1), 1 / (1 + math.exp(-bias)))
+        )
+        assert torch.equal(td.get(keys.GATE), torch.full((2, 3, 1), expected))
+    td = constant_student(0.0, threshold=0.4)(z_td(z))  # 0.5 > 0.4
+    assert td.get(keys.GATE).eq(1).all()
+
+
+def test_student_threshold_rule_random_net():
+    torch.manual_seed(0)
+    gate = StudentGate(d=4, hard=True)
+    td = gate(z_td(torch.randn(50, 4) * 3))
+    prob = td.get(keys.GATE_PROB)
+    assert torch.equal(td.get(keys.GATE), (prob > 0.5).float())
+    assert torch.equal(td.get(keys.GATE_WEIGHT), td.get(keys.GATE))
+
+
+def test_student_weight_soft_in_training_hard_in_execution():
+    z = torch.randn(2, 3, 4)
+    gate = constant_student(0.3)  # g_hat = sigmoid(0.3) ~ 0.574, gate 1
+    soft = gate(z_td(z)).get(keys.GATE_WEIGHT)
+    assert torch.allclose(soft, torch.full_like(soft, 1 / (1 + math.exp(-0.3))))
+    with set_exploration_type(ExplorationType.RANDOM):
+        assert torch.equal(gate(z_td(z)).get(keys.GATE_WEIGHT), soft)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert gate(z_td(z)).get(keys.GATE_WEIGHT).eq(1).all()
+    gate.hard = True
+    assert gate(z_td(z)).get(keys.GATE_WEIGHT).eq(1).all()
+    gate.hard = False
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert torch.equal(gate(z_td(z)).get(keys.GATE_WEIGHT), soft)
+
+
+def test_inactive_agents_gate_closed_prob_kept():
+    active = torch.tensor([[True, False, True]])
+    td = constant_student(2.0)(z_td(torch.randn(1, 3, 4), active))
+    assert td.get(keys.GATE).squeeze(-1).tolist() == [[1.0, 0.0, 1.0]]
+    assert td.get(keys.GATE_WEIGHT)[0, 1].item() == 0.0
+    assert td.get(keys.GATE_PROB)[0, 1].item() > 0.5
+
+
+def test_student_gate_gradients_flow_through_soft_weight(agent_td):
+    parts = build_strategy("ucmar", top_k=4, radius=None)
+    td = parts.trunk(agent_td(batch=(2,), n=5))
+    parts.head(td).get(keys.LOGITS).pow(2).sum().backward()
+    grads = [p.grad for p in parts.gate.parameters()]
+    assert all(g is not None and g.abs().sum() > 0 for g in grads)
+
+
+def test_hard_gate_blocks_gate_gradients(agent_td):
+    parts = build_strategy("ucmar", top_k=4, radius=None)
+    parts.gate.hard = True
+    td = parts.trunk(agent_td(batch=(2,), n=5))
+    parts.head(td).get(keys.LOGITS).pow(2).sum().backward()
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in parts.gate.parameters())
+
+
+def test_student_gate_depends_on_own_observation_only(agent_td):
+    torch.manual_seed(0)
+    parts = build_strategy("ucmar", top_k=4, radius=None)
+    td = agent_td(batch=(1,), n=6, seed=3)
+    first = parts.actor(td.clone())
+    changed = td.clone()
+    obs = changed.get(keys.OBSERVATION)
+    obs[:, 1:] = 1 - obs[:, 1:]  # every agent but 0 sees something else
+    second = parts.actor(changed)
+    assert torch.equal(first.get(keys.GATE_PROB)[:, 0], second.get(keys.GATE_PROB)[:, 0])
+    assert not torch.equal(first.get(keys.GATE_PROB)[:, 1:], second.get(keys.GATE_PROB)[:, 1:])
+    # agent 0's message and logits did change: its neighbours' observations changed
+    assert not torch.allclose(first.get(keys.MESSAGE)[:, 0], second.get(keys.MESSAGE)[:, 0])
+
+
+def test_constant_gate_values_and_validation():
+    td = ConstantGate(1)(z_td(torch.randn(2, 3, 4), torch.tensor([[True, True, False]] * 2)))
+    assert td.get(keys.GATE).shape == (2, 3, 1)
+    assert td.get(keys.GATE).squeeze(-1).tolist() == [[1.0, 1.0, 0.0]] * 2
+    assert ConstantGate(0)(z_td(torch.randn(3, 4))).get(keys.GATE_WEIGHT).eq(0).all()
+    with pytest.raises(ValueError, match="0.5"):
+        ConstantGate(0.5)
+
+
+def test_random_gate_samples_and_replays():
+    gate = RandomGate(0.5)
+    z = torch.randn(1, 400, 4)
+    torch.manual_seed(0)
+    collected = gate(z_td(z))
+    sample = collected.get(keys.GATE).clone()
+    assert 100 < sample.sum() < 300  # Bernoulli(0.5) over 400 agents
+    assert torch.equal(collected.get(keys.GATE_WEIGHT), sample)
+    assert collected.get(keys.GATE_PROB).eq(0.5).all()
+    torch.manual_seed(1)
+    assert not torch.equal(gate(collected.clone()).get(keys.GATE), sample)  # no replay: resample
+    with replay_stochastic():
+        for seed in (2, 3):
+            torch.manual_seed(seed)
+            assert torch.equal(gate(collected.clone()).get(keys.GATE), sample)
+    with pytest.raises(ValueError):
+        RandomGate(1.5)
+
+
+def test_replay_without_stored_gate_warns_and_samples():
+    with replay_stochastic(), warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        td = RandomGate(1.0)(z_td(torch.randn(3, 4)))
+    assert td.get(keys.GATE).eq(1).all()
+    assert any("replay" in str(w.message) for w in caught)
+
+
+def test_replay_context_nests_and_restores():
+    assert not replay_enabled()
+    with replay_stochastic():
+        assert replay_enabled()
+        with replay_stochastic(False):
+            assert not replay_enabled()
+        assert replay_enabled()
+    assert not replay_enabled()
+
+
+def set_ic3net(gate, weight, bias):
+    with torch.no_grad():
+        gate.logit.weight.copy_(torch.tensor([weight]))
+        gate.logit.bias.fill_(bias)
+
+
+def test_ic3net_gate_log_prob_and_replay_recomputes_with_current_params():
+    gate = IC3NetGate(d=2)
+    set_ic3net(gate, [1.0, 0.0], 0.0)
+    z = torch.tensor([[[2.0, 0.0], [-1.0, 0.0], [0.0, 3.0]]])
+    active = torch.tensor([[True, True, False]])
+    torch.manual_seed(0)
+    collected = gate(z_td(z, active))
+    g = collected.get(keys.GATE)
+    assert g[0, 2].item() == 0.0  # inactive: closed
+    logits = torch.tensor([2.0, -1.0])
+    expected = [
+        math.log(1 / (1 + math.exp(-lg)))
+        if g[0, i].item() == 1
+        else math.log(1 / (1 + math.exp(lg)))
+        for i, lg in enumerate(logits.tolist())
+    ]
+    lp = collected.get(keys.GATE_LOG_PROB)
+    assert lp.shape == (1, 3)
+    assert torch.allclose(lp[0, :2], torch.tensor(expected), atol=1e-6)
+    assert lp[0, 2].item() == 0.0
+    # new parameters, replayed: same gates, log-prob of the stored gates under the new logit
+    set_ic3net(gate, [0.0, 0.0], 1.5)
+    with replay_stochastic():
+        replayed = gate(collected.clone())
+    assert torch.equal(replayed.get(keys.GATE), g)
+    p_open = 1 / (1 + math.exp(-1.5))
+    expected = [math.log(p_open) if g[0, i].item() == 1 else math.log(1 - p_open) for i in range(2)]
+    assert torch.allclose(
+        replayed.get(keys.GATE_LOG_PROB)[0, :2], torch.tensor(expected), atol=1e-6
+    )
+    replayed.get(keys.GATE_LOG_PROB).sum().backward()
+    assert gate.logit.bias.grad is not None and gate.logit.bias.grad.abs() > 0
+
+
+def test_ic3net_gate_mode_at_execution():
+    gate = IC3NetGate(d=2)
+    set_ic3net(gate, [1.0, 0.0], 0.0)
+    z = torch.tensor([[0.5, 0.0], [-0.5, 0.0]])
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = gate(z_td(z))
+    assert td.get(keys.GATE).squeeze(-1).tolist() == [1.0, 0.0]
+    assert torch.equal(td.get(keys.GATE_WEIGHT), td.get(keys.GATE))

@@ -1,0 +1,169 @@
+import math
+
+import torch
+from tensordict import TensorDict
+
+from ucmar import keys
+from ucmar.modules import AttentionMessenger, IC3NetAggregator, TarMACMessenger, ZeroMessenger
+
+
+def identity_attention(d=2):
+    messenger = AttentionMessenger(d=d)
+    with torch.no_grad():
+        for layer in (messenger.w_msg, messenger.w_q, messenger.w_k, messenger.w_v):
+            layer.weight.copy_(torch.eye(d))
+    return messenger
+
+
+def test_attention_weights_three_agent_toy():
+    # identity projections: msg = q = k = v = z, scores q_i . z_j / sqrt(2)
+    messenger = identity_attention()
+    z = torch.tensor([[1.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
+    neighbours = torch.tensor([[1, 2], [0, 2], [0, 1]])
+    mask = torch.tensor([[True, True], [True, False], [False, False]])
+    msg, alpha = messenger.attend(z, neighbours, mask)
+    # agent 0: scores 2/sqrt2 = sqrt2 and 0
+    e = math.exp(math.sqrt(2))
+    a01, a02 = e / (e + 1), 1 / (e + 1)
+    assert torch.allclose(alpha[0], torch.tensor([a01, a02]), atol=1e-6)
+    assert torch.allclose(msg[0], torch.tensor([2 * a01, 2 * a02]), atol=1e-6)
+    # agent 1: a single neighbour (agent 0) gets weight 1, the masked slot 0
+    assert alpha[1].tolist() == [1.0, 0.0]
+    assert torch.allclose(msg[1], z[0])
+    # agent 2: no neighbour, exact zeros
+    assert alpha[2].tolist() == [0.0, 0.0]
+    assert torch.equal(msg[2], torch.zeros(2))
+
+
+def test_masked_slot_is_ignored_even_with_a_huge_score():
+    messenger = identity_attention()
+    z = torch.tensor([[1.0, 0.0], [1.0, 1.0], [1000.0, 0.0]])
+    msg, alpha = messenger.attend(z, torch.tensor([[1, 2]] * 3), torch.tensor([[True, False]] * 3))
+    assert torch.allclose(msg[0], z[1])
+    assert alpha[:, 1].eq(0).all()
+
+
+def test_empty_neighbourhood_no_nan_forward_backward():
+    messenger = AttentionMessenger(d=8)
+    z = torch.randn(3, 4, 8, requires_grad=True)
+    neighbours = torch.zeros(3, 4, 3, dtype=torch.long)
+    mask = torch.zeros(3, 4, 3, dtype=torch.bool)
+    mask[0, 0, 0] = True  # one agent with one neighbour, all else empty
+    msg, _ = messenger.attend(z, neighbours, mask)
+    assert torch.equal(msg[1:], torch.zeros_like(msg[1:]))
+    (msg.sum() + msg.pow(2).sum()).backward()
+    assert torch.isfinite(z.grad).all()
+    for p in messenger.parameters():
+        assert p.grad is None or torch.isfinite(p.grad).all()
+
+
+def test_attention_forward_keys_and_batch_dims():
+    messenger = AttentionMessenger(d=4, d_msg=6, d_k=3)
+    td = TensorDict(
+        {
+            "agents": TensorDict(
+                {
+                    "z_obs": torch.randn(2, 3, 5, 4),
+                    "neighbours": torch.randint(0, 5, (2, 3, 5, 2)),
+                    "neighbour_mask": torch.ones(2, 3, 5, 2, dtype=torch.bool),
+                },
+                [2, 3, 5],
+            )
+        },
+        [2, 3],
+    )
+    messenger(td)
+    assert td.get(keys.MESSAGE).shape == (2, 3, 5, 6)
+
+
+def tarmac_identity(d=2, rounds=1):
+    messenger = TarMACMessenger(d=d, rounds=rounds)
+    with torch.no_grad():
+        for layers in (messenger.w_q, messenger.w_k, messenger.w_v):
+            for layer in layers:
+                layer.weight.copy_(torch.eye(d))
+        for layer in messenger.w_u:
+            layer.weight.zero_()
+    return messenger
+
+
+def run(messenger, z, active):
+    td = TensorDict(
+        {"agents": TensorDict({"z_obs": z, "active": active}, [*z.shape[:-1]])}, z.shape[:-2]
+    )
+    return messenger(td).get(keys.MESSAGE)
+
+
+def test_tarmac_includes_self_excludes_inactive():
+    messenger = tarmac_identity()
+    z = torch.tensor([[1.0, 0.0], [0.0, 1.0], [5.0, 5.0]])
+    active = torch.tensor([True, True, False])
+    msg = run(messenger, z, active)
+    # agent 0 attends to itself (score 1/sqrt2) and agent 1 (score 0); agent 2 is inactive
+    e = math.exp(1 / math.sqrt(2))
+    expected0 = torch.tensor([e / (e + 1), 1 / (e + 1)])
+    assert torch.allclose(msg[0], expected0, atol=1e-6)
+    assert torch.equal(msg[2], torch.zeros(2))
+    # a lone active agent attends to itself only
+    msg = run(messenger, z, torch.tensor([True, False, False]))
+    assert torch.allclose(msg[0], z[0])
+
+
+def test_tarmac_rounds_update_hidden_and_neighbour_restriction():
+    torch.manual_seed(0)
+    z = torch.randn(4, 6)
+    active = torch.ones(4, dtype=torch.bool)
+    one = TarMACMessenger(d=6, rounds=1)
+    two = TarMACMessenger(d=6, rounds=2)
+    two.w_q[0].load_state_dict(one.w_q[0].state_dict())
+    two.w_k[0].load_state_dict(one.w_k[0].state_dict())
+    two.w_v[0].load_state_dict(one.w_v[0].state_dict())
+    assert len(two.w_u) == 1
+    assert not torch.allclose(run(one, z, active), run(two, z, active))
+    # restricted to neighbours: an agent without neighbours sees only itself
+    restricted = TarMACMessenger(d=6, rounds=1, use_neighbours=True)
+    allowed = restricted.allowed(
+        active,
+        torch.tensor([[1, 0], [0, 0], [0, 0], [0, 0]]),
+        torch.tensor([[True, False]] + [[False, False]] * 3),
+    )
+    assert allowed.tolist() == [
+        [True, True, False, False],
+        [False, True, False, False],
+        [False, False, True, False],
+        [False, False, False, True],
+    ]
+
+
+def test_ic3net_mean_hand_case():
+    aggregator = IC3NetAggregator(d=1, project=False)
+    h = torch.tensor([[1.0], [2.0], [4.0], [8.0]])
+    gate = torch.tensor([[1.0], [1.0], [0.0], [1.0]])
+    active = torch.tensor([True, True, True, False])
+    # N_alive = 3, so the sum over other open, active senders is divided by 2
+    msg = aggregator.aggregate(h, gate, active)
+    assert msg.squeeze(-1).tolist() == [1.0, 0.5, 0.0, 0.0]
+
+
+def test_ic3net_single_alive_agent_and_keys():
+    aggregator = IC3NetAggregator(d=3)
+    td = TensorDict(
+        {
+            "agents": TensorDict(
+                {
+                    "z_obs": torch.randn(2, 4, 3),
+                    "gate": torch.ones(2, 4, 1),
+                    "active": torch.tensor([[True, False, False, False], [False] * 4]),
+                },
+                [2, 4],
+            )
+        },
+        [2],
+    )
+    msg = aggregator(td).get(keys.MESSAGE)
+    assert torch.equal(msg, torch.zeros(2, 4, 3))
+
+
+def test_zero_messenger():
+    td = TensorDict({"agents": TensorDict({"z_obs": torch.randn(2, 3, 4)}, [2, 3])}, [2])
+    assert torch.equal(ZeroMessenger(7)(td).get(keys.MESSAGE), torch.zeros(2, 3, 7))
