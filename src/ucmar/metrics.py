@@ -41,23 +41,31 @@ class Metric:
     name: str
     label: str
     higher_is_better: bool
+    bounds: tuple[float, float] = (0.0, math.inf)  # the values it can take
 
 
 METRICS: dict[str, Metric] = {
     m.name: m
     for m in (
-        Metric("success_rate", "SR", True),
-        Metric("episode_success", "ES", True),
+        Metric("success_rate", "SR", True, (0.0, 1.0)),
+        Metric("episode_success", "ES", True, (0.0, 1.0)),
         Metric("sum_of_costs", "SOC", False),
         Metric("makespan", "Makespan", False),
         Metric("collisions", "Collisions", False),
         Metric("obstacle_bumps", "Obstacle bumps", False),
-        Metric("gate_rate", "Gate rate (CommCost)", False),
+        Metric("gate_rate", "Gate rate (CommCost)", False, (0.0, 1.0)),
         Metric("messages_per_agent_step", "Messages / agent-step", False),
         Metric("episode_length", "Episode length", False),
     )
 }
 TASK_METRICS = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions")
+
+
+def summarize(episodes: dict[str, torch.Tensor], confidence: float = 0.95) -> dict:
+    """``{metric: (mean, low, high)}`` for per-episode metrics, intervals clipped to each
+    metric's bounds."""
+    return {k: mean_and_interval(v, confidence, METRICS[k].bounds if k in METRICS else
+                                 (-math.inf, math.inf)) for k, v in episodes.items()}
 
 
 def episode_metrics(rollout: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -121,11 +129,10 @@ def _gate_metrics(rollout, done, rows, times):
     }
 
 
-def mean_and_interval(values, confidence: float = 0.95) -> tuple[float, float, float]:
-    """Mean and a two-sided Student-t confidence interval ``(mean, low, high)``.
-
-    With fewer than two values the interval collapses to the mean.
-    """
+def mean_and_interval(values, confidence: float = 0.95,
+                      bounds: tuple[float, float] = (-math.inf, math.inf)) -> tuple[float, float, float]:
+    """Mean and a two-sided Student-t confidence interval ``(mean, low, high)``, clipped to
+    ``bounds`` (the values the metric can take). Fewer than two values: the mean alone."""
     x = torch.as_tensor(values, dtype=torch.float64).reshape(-1)
     if x.numel() == 0:
         return (math.nan, math.nan, math.nan)
@@ -134,4 +141,4 @@ def mean_and_interval(values, confidence: float = 0.95) -> tuple[float, float, f
         return (mean, mean, mean)
     t = float(scipy.stats.t.ppf(0.5 + confidence / 2.0, x.numel() - 1))
     half = t * x.std(unbiased=True).item() / math.sqrt(x.numel())
-    return (mean, mean - half, mean + half)
+    return (mean, max(mean - half, bounds[0]), min(mean + half, bounds[1]))

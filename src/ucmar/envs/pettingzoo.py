@@ -37,12 +37,12 @@ class PogemaParallelEnv(ParallelEnv):
         self.render_mode = None
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - PettingZoo asks for the same space object
+    @functools.cache  # noqa: B019 - PettingZoo asks for the same space object
     def observation_space(self, agent):
         s = self.core.observation_side
         return spaces.Box(0.0, 1.0, shape=(3, s, s), dtype=np.float32)
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent):
         return spaces.Discrete(5)
 

@@ -137,6 +137,14 @@ class PogemaBatch:
         self.seed = int(seed)
         self._episode[:] = 0
 
+    def schedule(self) -> dict:
+        """Where the instance schedule stands (saved in checkpoints)."""
+        return {"seed": self.seed, "episode": self._episode.copy()}
+
+    def restore_schedule(self, schedule: dict) -> None:
+        self.seed = int(schedule["seed"])
+        self._episode[:] = schedule["episode"]
+
     # ------------------------------------------------------------------ reset
     def reset(self, slots=None) -> dict[str, np.ndarray]:
         """Start a new episode in ``slots`` (all if ``None``); returns :meth:`state`."""

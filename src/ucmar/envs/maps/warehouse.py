@@ -25,6 +25,7 @@ Presets:
 
 * ``"default"``: ``sw=6, sh=3, R=8, C=5, c=1, m=5`` -> 33 x 46 (the POGEMA benchmark's
   warehouse size), 330 start cells, 414 goal cells.
+* ``"medium"``: ``sw=4, sh=2, R=3, C=3, c=1, m=2`` -> 10 x 20 (ucmar's CPU-budget default).
 * ``"small"``: ``sw=3, sh=1, R=3, C=2, c=1, m=2`` -> 7 x 13, 28 start cells, 33 goal cells
   (fast tests).
 
@@ -43,6 +44,8 @@ __all__ = ["generate_warehouse", "warehouse_layout", "WAREHOUSE_PRESETS"]
 WAREHOUSE_PRESETS: dict[str, dict[str, int]] = {
     "default": dict(shelf_width=6, shelf_height=3, num_shelf_rows=8, num_shelf_cols=5,
                     corridor_width=1, side_margin=5),
+    "medium": dict(shelf_width=4, shelf_height=2, num_shelf_rows=3, num_shelf_cols=3,
+                   corridor_width=1, side_margin=2),
     "small": dict(shelf_width=3, shelf_height=1, num_shelf_rows=3, num_shelf_cols=2,
                   corridor_width=1, side_margin=2),
 }

@@ -1,0 +1,37 @@
+# ucmar's root config. Every group's schema is a dataclass in ucmar/config.py;
+# docs/configuration.md lists every key. Default: ucmar on an 8-agent 12x12 Random map,
+# a few minutes on 2 CPU cores.
+defaults:
+  - base_config
+  - env: random
+  - comm: ucmar
+  - model: default
+  - algo: mappo
+  - logger: csv
+  - _self_
+
+seed: 0
+device: cpu
+resume: false
+checkpoint_every: 10
+num_threads: null
+run_dir: ${hydra:runtime.output_dir}
+
+hydra:
+  run:
+    dir: runs/${comm.name}_${env.family}_n${env.num_agents}_s${seed}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.override_dirname}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [resume, logger, logger.progress]
+
+eval:
+  episodes: 32
+  num_envs: 8
+  seed: 0
+  references: true
+  greedy: false

@@ -1,0 +1,5 @@
+# @package _global_
+# always on random (paper Section 6); override anything on the command line.
+defaults:
+  - override /env: random
+  - override /comm: always

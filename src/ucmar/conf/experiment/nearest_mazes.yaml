@@ -1,0 +1,5 @@
+# @package _global_
+# nearest on mazes (paper Section 6); override anything on the command line.
+defaults:
+  - override /env: mazes
+  - override /comm: nearest

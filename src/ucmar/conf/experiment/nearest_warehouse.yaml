@@ -1,0 +1,5 @@
+# @package _global_
+# nearest on warehouse (paper Section 6); override anything on the command line.
+defaults:
+  - override /env: warehouse
+  - override /comm: nearest

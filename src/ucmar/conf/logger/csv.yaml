@@ -1,0 +1,4 @@
+backend: csv
+mode: offline
+project: ucmar
+progress: true

@@ -1,0 +1,4 @@
+backend: tensorboard
+mode: offline
+project: ucmar
+progress: true

@@ -1,0 +1,6 @@
+hidden: 64
+conv_channels: 32
+message_dim: 64
+recurrent: null
+quantiles: 16
+centralised_critic: false

@@ -1,0 +1,229 @@
+"""Typed configuration: dataclasses mirrored by the YAML files in ``conf/``.
+
+Hydra checks types against these schemas when it composes a config; :func:`validate`
+then checks ranges and choices, so that a bad value stops a run before any work starts
+with a message that names the value and what is allowed. ``docs/configuration.md`` is
+the reference of every field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+
+@dataclass
+class RewardSettings:
+    goal: float = 1.0
+    step_cost: float = 0.0
+    shaping: float = 0.0
+    team: bool = False
+
+
+@dataclass
+class EnvConfig:
+    family: str = "random"
+    num_agents: int = 8
+    size: int | None = None
+    max_steps: int = 64
+    on_target: str = "finish"
+    collision_system: str = "priority"
+    obs_radius: int = 5
+    reward: RewardSettings = field(default_factory=RewardSettings)
+    map_options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SelectorConfig:
+    radius: float | None = 5.0  # R_comm; null = all active agents
+    top_k: int | None = 4  # k; null = all within the radius
+    distance: str = "chebyshev"
+
+
+@dataclass
+class TeacherConfig:
+    target: str = "binary"  # binary (BCE) | soft (MSE) | action_flip (BCE)
+    eps: float = 0.0  # margin of the binary target (Eq. 29)
+    eta: float = 0.1  # temperature of the soft target (Eq. 30)
+    percentile: float | None = None  # threshold dH at this percentile instead of eps
+    class_balanced: bool = False
+
+
+@dataclass
+class CommConfig:
+    name: str = "ucmar"
+    messenger: str = "attention"  # none | attention | tarmac | ic3net
+    gate: str = "student"  # constant | random | student | ic3net
+    gate_value: float = 1.0  # for gate=constant
+    gate_p: float = 0.5  # for gate=random
+    tau_g: float = 0.5  # hard-gate threshold at execution (Eq. 21)
+    rounds: int = 2  # TarMAC rounds
+    selector: SelectorConfig = field(default_factory=SelectorConfig)
+    teacher: TeacherConfig = field(default_factory=TeacherConfig)
+
+
+@dataclass
+class ModelConfig:
+    hidden: int = 64  # d, the size of z_obs
+    conv_channels: int = 32
+    message_dim: int = 64
+    recurrent: str | None = None  # null | gru | lstm
+    quantiles: int = 16  # K
+    centralised_critic: bool = False
+
+
+@dataclass
+class AlgoConfig:
+    total_frames: int = 200_000  # env steps summed over the env batch
+    num_envs: int = 16
+    rollout_steps: int = 64
+    epochs: int = 4
+    minibatches: int = 4
+    lr: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_epsilon: float = 0.2
+    max_grad_norm: float = 0.5
+    normalize_advantage: bool = True
+    beta_v: float = 0.5  # critic loss weight
+    beta_g: float = 1.0  # gate (teacher) loss weight
+    beta_c: float = 0.0  # communication regulariser weight (Eq. 38)
+    beta_e: float = 0.01  # entropy bonus weight
+    comm_penalty: float = 0.0  # lambda of Eq. 12, per open gate per agent-step
+    kappa: float = 1.0  # quantile Huber threshold
+
+
+@dataclass
+class LoggerConfig:
+    backend: str = "csv"  # csv | wandb | tensorboard | none (CSV is always written)
+    mode: str = "offline"  # wandb mode: offline | online | disabled
+    project: str = "ucmar"
+    progress: bool = True
+
+
+@dataclass
+class EvalConfig:
+    episodes: int = 32
+    num_envs: int = 8
+    seed: int = 0
+    references: bool = True  # also evaluate a uniform random policy and A*
+    greedy: bool = False  # take the most likely action instead of sampling
+
+
+@dataclass
+class ExperimentConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    comm: CommConfig = field(default_factory=CommConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    seed: int = 0
+    device: str = "cpu"
+    run_dir: str = "."
+    resume: bool = False
+    checkpoint_every: int = 10  # iterations between checkpoints
+    num_threads: int | None = None
+
+
+CHOICES = {
+    "env.on_target": ("finish", "nothing"),
+    "env.collision_system": ("priority", "block_both", "soft"),
+    "comm.messenger": ("none", "attention", "tarmac", "ic3net"),
+    "comm.gate": ("constant", "random", "student", "ic3net"),
+    "comm.selector.distance": ("chebyshev", "manhattan", "euclidean"),
+    "comm.teacher.target": ("binary", "soft", "action_flip"),
+    "model.recurrent": (None, "gru", "lstm"),
+    "logger.backend": ("csv", "wandb", "tensorboard", "none"),
+    "logger.mode": ("offline", "online", "disabled"),
+}
+
+
+class ConfigError(ValueError):
+    """A configuration value is out of range or not one of the valid choices."""
+
+
+def to_dataclass(cfg: DictConfig | dict | ExperimentConfig) -> ExperimentConfig:
+    """An :class:`ExperimentConfig` from a Hydra/OmegaConf config or a plain dict."""
+    if isinstance(cfg, ExperimentConfig):
+        return cfg
+    if isinstance(cfg, DictConfig):
+        cfg = OmegaConf.to_container(cfg, resolve=True)
+    return _build(ExperimentConfig, cfg)
+
+
+def _build(cls, data: dict):
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(f"unknown config key(s) {unknown} in {cls.__name__}; "
+                          f"valid keys: {sorted(known)}")
+    kwargs = {}
+    for name, value in data.items():
+        default = getattr(cls(), name)
+        kwargs[name] = _build(type(default), value) if is_dataclass(default) and isinstance(value, dict) else value
+    return cls(**kwargs)
+
+
+def as_dict(cfg: ExperimentConfig) -> dict:
+    return asdict(cfg)
+
+
+def validate(cfg: ExperimentConfig) -> ExperimentConfig:
+    """Check ranges and choices; raise :class:`ConfigError` naming the first bad value."""
+    from ucmar.envs.maps import MAP_FAMILIES
+    from ucmar.strategies import STRATEGIES
+
+    def bad(path, value, allowed):
+        raise ConfigError(f"{path}={value!r} is not valid; expected {allowed}")
+
+    if cfg.env.family not in MAP_FAMILIES:
+        bad("env.family", cfg.env.family, f"one of {sorted(MAP_FAMILIES)}")
+    if cfg.comm.name not in STRATEGIES:
+        bad("comm.name", cfg.comm.name, f"one of {sorted(STRATEGIES)}")
+    for path, allowed in CHOICES.items():
+        value = _get(cfg, path)
+        if value not in allowed:
+            bad(path, value, f"one of {list(allowed)}")
+    positive = ["env.num_agents", "env.max_steps", "env.obs_radius", "model.hidden",
+                "model.conv_channels", "model.message_dim", "model.quantiles", "comm.rounds",
+                "algo.total_frames", "algo.num_envs", "algo.rollout_steps", "algo.epochs",
+                "algo.minibatches", "eval.episodes", "eval.num_envs", "checkpoint_every"]
+    for path in positive:
+        value = _get(cfg, path)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            bad(path, value, "an integer >= 1")
+    sel = cfg.comm.selector
+    if sel.radius is not None and not sel.radius >= 0:
+        bad("comm.selector.radius", sel.radius, "a number >= 0, or null for all agents")
+    if sel.top_k is not None and (not isinstance(sel.top_k, int) or sel.top_k < 1):
+        bad("comm.selector.top_k", sel.top_k, "an integer >= 1, or null for all in radius")
+    for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "algo.gamma", "algo.gae_lambda"):
+        value = _get(cfg, path)
+        if not 0.0 <= value <= 1.0:
+            bad(path, value, "a number in [0, 1]")
+    if cfg.comm.teacher.percentile is not None and not 0.0 < cfg.comm.teacher.percentile < 100.0:
+        bad("comm.teacher.percentile", cfg.comm.teacher.percentile, "null or a number in (0, 100)")
+    for path in ("algo.lr", "algo.clip_epsilon", "algo.max_grad_norm", "algo.kappa",
+                 "comm.teacher.eta"):
+        if not _get(cfg, path) > 0:
+            bad(path, _get(cfg, path), "a number > 0")
+    for path in ("algo.beta_v", "algo.beta_g", "algo.beta_c", "algo.beta_e", "algo.comm_penalty",
+                 "comm.teacher.eps"):
+        if not _get(cfg, path) >= 0:
+            bad(path, _get(cfg, path), "a number >= 0")
+    if cfg.algo.num_envs * cfg.algo.rollout_steps < cfg.algo.minibatches:
+        bad("algo.minibatches", cfg.algo.minibatches,
+            f"at most num_envs * rollout_steps = {cfg.algo.num_envs * cfg.algo.rollout_steps}")
+    if cfg.device != "cpu" and not cfg.device.startswith("cuda"):
+        bad("device", cfg.device, "'cpu' or 'cuda[:N]'")
+    return cfg
+
+
+def _get(cfg, path: str):
+    value = cfg
+    for part in path.split("."):
+        value = getattr(value, part)
+    return value

@@ -1,0 +1,138 @@
+"""Decentralised evaluation on held-out instances, and the two reference policies.
+
+Execution follows paper Section 5.8: the actor alone runs (no teacher, no critic), the
+student gate is thresholded (Eq. 21-22), and each agent sees only its observation and the
+messages of its selected neighbours. Actions are sampled from the policy (``greedy=False``,
+the default) or taken as its mode.
+
+The instances are fixed by the evaluation seed alone, so every method meets the same
+ones: evaluation round ``r`` re-seeds the env with ``seed * 1_000_003 + r`` on the
+``eval`` split (disjoint from training, see :func:`ucmar.envs.episode_seed`) and keeps the
+first episode of each of its ``num_envs`` slots.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from pogema.a_star_policy import AStarAgent
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from ucmar import keys
+from ucmar.config import EnvConfig
+from ucmar.envs import PogemaEnv
+from ucmar.metrics import episode_metrics, summarize
+
+
+def make_env_from_config(cfg: EnvConfig, *, num_envs: int | None, seed: int, split: str,
+                         num_agents: int | None = None) -> PogemaEnv:
+    """A :class:`PogemaEnv` from an :class:`~ucmar.config.EnvConfig`."""
+    return PogemaEnv(
+        family=cfg.family, num_agents=num_agents or cfg.num_agents, size=cfg.size, seed=seed,
+        max_steps=cfg.max_steps, on_target=cfg.on_target, collision_system=cfg.collision_system,
+        obs_radius=cfg.obs_radius, batch_size=num_envs, split=split,
+        reward=dict(goal=cfg.reward.goal, step_cost=cfg.reward.step_cost,
+                    shaping=cfg.reward.shaping, team=cfg.reward.team),
+        **dict(cfg.map_options),
+    )
+
+
+class UniformRandomPolicy(TensorDictModuleBase):
+    """Reference: every agent picks one of the 5 actions uniformly at random."""
+
+    def __init__(self):
+        super().__init__()
+        self.in_keys = [keys.ACTIVE]
+        self.out_keys = [keys.ACTION]
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        td.set(keys.ACTION, torch.randint(0, 5, td.get(keys.ACTIVE).shape))
+        return td
+
+
+class AStarPolicy(TensorDictModuleBase):
+    """Reference: POGEMA's ``AStarAgent`` for every agent (it plans on the obstacles it has
+    seen, ignores other agents and steps randomly when blocked). Not learned."""
+
+    def __init__(self, obs_radius: int = 5, seed: int = 0):
+        super().__init__()
+        self.in_keys = [keys.OBSERVATION, keys.POSITION, keys.GOAL, keys.ACTIVE, keys.STEP_COUNT]
+        self.out_keys = [keys.ACTION]
+        self.seed = seed
+        self._agents: dict[tuple[int, int], AStarAgent] = {}
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        active = td.get(keys.ACTIVE)
+        lead = active.shape[:-1]
+        flat = td.reshape(-1) if len(lead) else td.unsqueeze(0)
+        obs = flat.get(keys.OBSERVATION).numpy()
+        pos, goal = flat.get(keys.POSITION).numpy(), flat.get(keys.GOAL).numpy()
+        live, steps = flat.get(keys.ACTIVE).numpy(), flat.get(keys.STEP_COUNT).numpy()
+        actions = np.zeros(live.shape, dtype=np.int64)
+        for b in range(live.shape[0]):
+            for i in range(live.shape[1]):
+                if steps[b, 0] == 0 or (b, i) not in self._agents:
+                    self._agents[b, i] = AStarAgent(seed=self.seed + 7919 * b + i)
+                if live[b, i]:
+                    actions[b, i] = self._agents[b, i].act({
+                        "xy": tuple(pos[b, i].tolist()), "target_xy": tuple(goal[b, i].tolist()),
+                        "obstacles": obs[b, i, 0], "agents": obs[b, i, 1]})
+        td.set(keys.ACTION, torch.from_numpy(actions).reshape(active.shape))
+        return td
+
+
+@dataclass
+class EvalResult:
+    """Per-episode metrics (1-D tensors, one entry per episode) and their summary
+    ``{metric: (mean, low, high)}`` with 95% Student-t intervals."""
+
+    episodes: dict[str, torch.Tensor]
+    summary: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+
+    @classmethod
+    def from_episodes(cls, episodes):
+        return cls(episodes, summarize(episodes))
+
+
+def first_episode_per_row(rollout: TensorDictBase) -> TensorDictBase:
+    """Mark only the first done of each row, so that episodes started by an auto-reset in
+    the rollout are left out (a ``(B, T)`` rollout from a reset)."""
+    done = rollout.get(("next", "done")).squeeze(-1)
+    first = (torch.cumsum(done.long(), -1) == 1) & done
+    rollout = rollout.clone(False)
+    rollout.set(("next", "done"), first.unsqueeze(-1))
+    return rollout
+
+
+@torch.no_grad()
+def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = 32, num_envs: int = 8,
+                    seed: int = 0, num_agents: int | None = None, greedy: bool = False,
+                    hard_gate=None) -> EvalResult:
+    """Run ``policy`` (any TensorDict module writing ``("agents", "action")``) on
+    ``episodes`` held-out instances; ``num_agents`` overrides the trained agent count
+    (zero-shot scaling). ``hard_gate`` is the student gate to switch to execution mode."""
+    num_envs = min(num_envs, episodes)
+    env = make_env_from_config(env_cfg, num_envs=num_envs, seed=0, split="eval",
+                               num_agents=num_agents)
+    previous = getattr(hard_gate, "hard", None)
+    if hard_gate is not None:
+        hard_gate.hard = True
+    collected: dict[str, list[torch.Tensor]] = {}
+    try:
+        for r in range(math.ceil(episodes / num_envs)):
+            env.set_seed(seed * 1_000_003 + r)
+            mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+            with set_exploration_type(mode):
+                rollout = env.rollout(env_cfg.max_steps, policy, break_when_any_done=False)
+            for k, v in episode_metrics(first_episode_per_row(rollout)).items():
+                collected.setdefault(k, []).append(v)
+    finally:
+        if hard_gate is not None:
+            hard_gate.hard = previous
+    per_episode = {k: torch.cat(v)[:episodes] for k, v in collected.items()}
+    return EvalResult.from_episodes(per_episode)

@@ -1,0 +1,90 @@
+"""One experiment end to end: train, evaluate (with the references), export, plot."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import torch
+
+from ucmar.config import as_dict
+from ucmar.evaluation import AStarPolicy, UniformRandomPolicy, evaluate_policy
+from ucmar.training.loop import setup, train, write_json
+
+RESULTS_JSON = "results.json"
+EVAL_CSV = "eval_episodes.csv"
+POLICY_FILE = "policy.pt"
+
+
+def export_actor(policy, path: Path) -> None:
+    """Save the decentralised actor alone (no teacher, no critic), in execution mode.
+
+    Load it with plain torch: ``actor = torch.load(path, weights_only=False)``; it maps a
+    tensordict with the env's keys to ``("agents", "action")``.
+    """
+    gate = policy.parts.gate
+    previous = getattr(gate, "hard", None)
+    if hasattr(gate, "hard"):
+        gate.hard = True
+    try:
+        torch.save(policy.actor, path)
+    finally:
+        if hasattr(gate, "hard"):
+            gate.hard = previous
+
+
+def write_episodes_csv(path: Path, results: dict) -> None:
+    """One row per (policy, episode) with every metric."""
+    rows = []
+    for name, res in results.items():
+        n = len(next(iter(res.episodes.values())))
+        for j in range(n):
+            rows.append({"policy": name, "episode": j,
+                         **{k: float(v[j]) for k, v in res.episodes.items()}})
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=columns, restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def run_experiment(cfg) -> dict:
+    cfg, run_dir = setup(cfg)
+    policy, last = train(cfg)
+    ev = cfg.eval
+    results = {cfg.comm.name: evaluate_policy(
+        policy.actor, cfg.env, episodes=ev.episodes, num_envs=ev.num_envs, seed=ev.seed,
+        greedy=ev.greedy, hard_gate=policy.parts.gate)}
+    if ev.references:
+        results["uniform_random"] = evaluate_policy(UniformRandomPolicy(), cfg.env,
+                                                    episodes=ev.episodes, num_envs=ev.num_envs,
+                                                    seed=ev.seed)
+        results["astar"] = evaluate_policy(AStarPolicy(cfg.env.obs_radius), cfg.env,
+                                           episodes=ev.episodes, num_envs=ev.num_envs,
+                                           seed=ev.seed)
+    write_episodes_csv(run_dir / EVAL_CSV, results)
+    export_actor(policy, run_dir / POLICY_FILE)
+    summary = {
+        "strategy": cfg.comm.name, "env": as_dict(cfg)["env"], "seed": cfg.seed,
+        "eval_episodes": ev.episodes, "eval_seed": ev.seed, "train_last": last,
+        "eval": results[cfg.comm.name].summary,
+        "references": {k: v.summary for k, v in results.items() if k != cfg.comm.name},
+    }
+    write_json(run_dir / RESULTS_JSON, summary)
+    from ucmar.analysis.plots import plot_training_curves
+
+    plot_training_curves(run_dir / "metrics.csv", run_dir / "figures" / "training_curves.png",
+                         title=f"{cfg.comm.name} on {cfg.env.family} ({cfg.env.num_agents} agents)")
+    _print_summary(summary)
+    return summary
+
+
+def _print_summary(summary: dict) -> None:
+    print(f"\n{summary['strategy']} on {summary['env']['family']}: "
+          f"{summary['eval_episodes']} held-out episodes (mean [95% CI])")
+    names = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions",
+             "gate_rate")
+    table = {summary["strategy"]: summary["eval"], **summary["references"]}
+    for policy, s in table.items():
+        cells = [f"{n}={s[n][0]:.3f} [{s[n][1]:.3f}, {s[n][2]:.3f}]" for n in names if n in s]
+        print(f"  {policy:>15}: " + "  ".join(cells))

@@ -1,0 +1,41 @@
+"""``python -m ucmar.run``: train a strategy, evaluate it, write results and figures.
+
+Hydra app; its config lives in ``ucmar/conf`` (``conf/`` in the repository). Examples::
+
+    python -m ucmar.run                                   # ucmar, Random, 8 agents
+    python -m ucmar.run +experiment=ic3net_warehouse
+    python -m ucmar.run -m comm=none,always,ucmar env=random,warehouse seed=0,1,2
+
+A run directory receives ``config.yaml``, ``metrics.csv``, ``checkpoint.pt``,
+``eval_episodes.csv``, ``results.json``, ``policy.pt`` (the decentralised actor alone) and
+``figures/*.png``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig
+
+from ucmar.config import ConfigError, ExperimentConfig
+
+ConfigStore.instance().store(name="base_config", node=ExperimentConfig)
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="config")
+def main(cfg: DictConfig) -> float:
+    from ucmar.pipeline import run_experiment
+    from ucmar.training.checkpoint import CheckpointError
+
+    try:
+        results = run_experiment(cfg)
+    except (ConfigError, CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    return results["eval"]["success_rate"][0]
+
+
+if __name__ == "__main__":
+    main()

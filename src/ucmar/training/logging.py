@@ -1,0 +1,99 @@
+"""Run logging: a CSV of every iteration (always), plus wandb (offline by default) or
+TensorBoard, and a progress bar with ETA."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+
+from ucmar.config import ConfigError, LoggerConfig
+
+METRICS_CSV = "metrics.csv"
+
+
+def check_backend(cfg: LoggerConfig) -> None:
+    """Fail before any work when the chosen backend cannot run here."""
+    if cfg.backend == "tensorboard":
+        try:
+            import tensorboard  # noqa: F401
+        except ImportError as exc:
+            raise ConfigError("logger.backend='tensorboard' needs the tensorboard package "
+                              "(pip install tensorboard); valid choices without it: "
+                              "csv, wandb, none") from exc
+
+
+class RunLogger:
+    """Writes ``metrics.csv`` in ``run_dir`` and mirrors rows to the chosen backend.
+
+    On resume, rows from ``start_iteration`` on (written after the last checkpoint by the
+    run that was killed) are dropped, so the CSV matches an uninterrupted run.
+    """
+
+    def __init__(self, cfg: LoggerConfig, run_dir: str | Path, config: dict,
+                 start_iteration: int = 0, total_frames: int = 0, start_frames: int = 0):
+        self.cfg = cfg
+        self.path = Path(run_dir) / METRICS_CSV
+        self.rows: list[dict] = []
+        if start_iteration > 0 and self.path.is_file():
+            with open(self.path, newline="") as fh:
+                # kept as the text they were written as, so they are rewritten unchanged
+                self.rows = [r for r in csv.DictReader(fh)
+                             if int(float(r["iteration"])) < start_iteration]
+        self._wandb = self._tb = None
+        if cfg.backend == "wandb" and cfg.mode != "disabled":
+            import wandb
+
+            os.environ.setdefault("WANDB_SILENT", "true")
+            self._wandb = wandb.init(project=cfg.project, mode=cfg.mode, dir=str(run_dir),
+                                     config=config, resume="allow",
+                                     id=Path(run_dir).resolve().name.replace("/", "_")[-64:])
+        elif cfg.backend == "tensorboard":
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(log_dir=str(Path(run_dir) / "tensorboard"))
+        self._bar = None
+        if cfg.progress:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total_frames, initial=start_frames, unit="frames",
+                             dynamic_ncols=True, leave=True)
+
+    def log(self, row: dict) -> None:
+        self.rows.append(row)
+        self._write_csv()
+        step = int(row["frames"])
+        if self._wandb is not None:
+            self._wandb.log({k: v for k, v in row.items() if _finite(v)}, step=step)
+        if self._tb is not None:
+            for k, v in row.items():
+                if _finite(v):
+                    self._tb.add_scalar(k, v, step)
+        if self._bar is not None:
+            self._bar.n = step
+            self._bar.set_postfix(reward=f"{row.get('reward', float('nan')):.3f}",
+                                  SR=f"{row.get('success_rate', float('nan')):.2f}",
+                                  gate=f"{row.get('gate_rate', float('nan')):.2f}")
+            self._bar.refresh()
+
+    def _write_csv(self) -> None:
+        columns = list(dict.fromkeys(k for row in self.rows for k in row))
+        tmp = self.path.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=columns, restval="")
+            writer.writeheader()
+            writer.writerows(self.rows)
+        os.replace(tmp, self.path)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+        if self._wandb is not None:
+            self._wandb.finish()
+        if self._tb is not None:
+            self._tb.close()
+
+
+def _finite(v) -> bool:
+    return isinstance(v, int | float) and math.isfinite(v)

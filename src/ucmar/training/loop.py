@@ -1,0 +1,182 @@
+"""The training loop: collect, penalise, estimate advantages, optimise, log, checkpoint.
+
+It reads top to bottom. Every strategy goes through it unchanged; what differs is the
+policy that :func:`ucmar.strategies.build_policy` builds from the config.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+from torchrl.collectors import Collector
+from torchrl.envs.utils import ExplorationType
+
+from ucmar import keys
+from ucmar.config import ExperimentConfig, as_dict, to_dataclass, validate
+from ucmar.evaluation import make_env_from_config
+from ucmar.losses.objective import UcmarLoss, masked_mean
+from ucmar.metrics import episode_metrics
+from ucmar.strategies import Policy, build_policy
+from ucmar.training.advantages import compute_advantages, penalise_communication
+from ucmar.training.checkpoint import (
+    CHECKPOINT_NAME,
+    CheckpointError,
+    check_compatible,
+    load_checkpoint,
+    save_checkpoint,
+    set_rng_state,
+)
+from ucmar.training.logging import RunLogger, check_backend
+
+RESUME_SECTIONS = ("env", "comm", "model", "algo", "seed")
+
+
+class NonFiniteLossError(RuntimeError):
+    """A loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+def setup(cfg) -> tuple[ExperimentConfig, Path]:
+    """Validate the config and prepare the run directory (writes ``config.yaml``)."""
+    cfg = validate(to_dataclass(cfg))
+    check_backend(cfg.logger)
+    run_dir = Path(cfg.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return cfg, run_dir
+
+
+def train(cfg) -> tuple[Policy, dict]:
+    """Train one strategy; returns the policy and the last logged row.
+
+    Writes into ``cfg.run_dir``: ``config.yaml``, ``metrics.csv`` (one row per iteration)
+    and ``checkpoint.pt`` (every ``checkpoint_every`` iterations and at the end).
+    """
+    cfg, run_dir = setup(cfg)
+    algo = cfg.algo
+    if cfg.num_threads:
+        torch.set_num_threads(cfg.num_threads)
+    random.seed(cfg.seed), np.random.seed(cfg.seed), torch.manual_seed(cfg.seed)
+
+    # --- environment, policy, loss, optimiser: all built before any work starts
+    env = make_env_from_config(cfg.env, num_envs=algo.num_envs, seed=cfg.seed, split="train")
+    policy = build_policy(cfg.comm, cfg.model, env.core.observation_side).to(cfg.device)
+    loss_fn = UcmarLoss(policy, clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
+                        beta_g=algo.beta_g, beta_c=algo.beta_c, beta_e=algo.beta_e,
+                        kappa=algo.kappa, normalize_advantage=algo.normalize_advantage)
+    optimiser = torch.optim.Adam(policy.parameters(), lr=algo.lr)
+
+    frames_per_batch = algo.num_envs * algo.rollout_steps
+    iterations = math.ceil(algo.total_frames / frames_per_batch)
+    start, checkpoint_path = 0, run_dir / CHECKPOINT_NAME
+    state = None
+    if cfg.resume and checkpoint_path.is_file():
+        state = load_checkpoint(checkpoint_path)
+        check_compatible(state["config"], as_dict(cfg), RESUME_SECTIONS, "the resumed run")
+        policy.load_state_dict(state["policy"])
+        optimiser.load_state_dict(state["optimiser"])
+        start = state["iteration"]
+    with open(run_dir / "config.yaml", "w") as fh:
+        yaml.safe_dump(as_dict(cfg), fh, sort_keys=False)
+
+    collector = Collector(
+        env, policy.actor, frames_per_batch=frames_per_batch,
+        total_frames=(iterations - start) * frames_per_batch, reset_at_each_iter=True,
+        exploration_type=ExplorationType.RANDOM, device=cfg.device,
+        auto_register_policy_transforms=False,
+    )
+    if state is not None:  # after the collector's own reset, so that nothing is consumed
+        env.core.restore_schedule(state["env_schedule"])
+        set_rng_state(state["rng"])
+    logger = RunLogger(cfg.logger, run_dir, as_dict(cfg), start_iteration=start,
+                       total_frames=iterations * frames_per_batch,
+                       start_frames=start * frames_per_batch)
+
+    row, t0 = {}, time.perf_counter()
+    try:
+        for iteration, batch in enumerate(collector, start=start):
+            t_collect = time.perf_counter() - t0
+            # --- returns: communication penalty (Eq. 12), then per-agent GAE on V_wc
+            penalise_communication(batch, algo.comm_penalty, cfg.env.reward.team)
+            compute_advantages(batch, policy.value, algo.gamma, algo.gae_lambda)
+
+            # --- PPO epochs over shuffled minibatches of transitions
+            flat = batch.reshape(-1)
+            sums: dict[str, float] = {}
+            updates = 0
+            for _ in range(algo.epochs):
+                for idx in torch.randperm(flat.shape[0]).chunk(algo.minibatches):
+                    losses = loss_fn(flat[idx])
+                    loss = UcmarLoss.total(losses)
+                    if not torch.isfinite(loss):
+                        raise NonFiniteLossError(
+                            f"non-finite loss {loss.item()} at iteration {iteration} "
+                            f"({ {k: float(v.detach()) for k, v in losses.items()} }); the last good "
+                            f"checkpoint is kept at {checkpoint_path}")
+                    optimiser.zero_grad()
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_(policy.parameters(), algo.max_grad_norm)
+                    optimiser.step()
+                    for k, v in losses.items():
+                        sums[k] = sums.get(k, 0.0) + float(v.detach())
+                    updates += 1
+            collector.update_policy_weights_()
+
+            # --- log what this iteration saw and did
+            frames = (iteration + 1) * frames_per_batch
+            row = {"iteration": iteration, "frames": frames,
+                   "agent_steps": frames * cfg.env.num_agents}
+            row.update(rollout_stats(batch))
+            row.update({k: v / updates for k, v in sums.items()})
+            elapsed = time.perf_counter() - t0
+            row.update(fps=frames_per_batch / elapsed, collect_s=t_collect, iteration_s=elapsed)
+            logger.log(row)
+
+            last = iteration + 1 == iterations
+            if (iteration + 1) % cfg.checkpoint_every == 0 or last:
+                save_checkpoint(checkpoint_path, policy=policy.state_dict(),
+                                optimiser=optimiser.state_dict(), iteration=iteration + 1,
+                                frames=frames, config=as_dict(cfg),
+                                env_schedule=env.core.schedule(), env=env.describe())
+            t0 = time.perf_counter()
+    finally:
+        logger.close()
+        collector.shutdown()
+    if start >= iterations and state is not None:
+        row = {"iteration": iterations - 1, "frames": state["frames"]}
+    return policy, row
+
+
+@torch.no_grad()
+def rollout_stats(batch) -> dict[str, float]:
+    """Means over a training batch: reward per active agent-step, the gate, and the
+    episode metrics of the episodes that ended in it (NaN when none did)."""
+    active = batch.get(keys.ACTIVE)
+    out = {"reward": float(masked_mean(batch.get(("next", *keys.REWARD)).squeeze(-1), active))}
+    if keys.GATE in batch.keys(True):
+        gate = batch.get(keys.GATE).squeeze(-1)
+        out["gate_rate"] = float(masked_mean(gate, active))
+        if keys.NEIGHBOUR_MASK in batch.keys(True):
+            degree = batch.get(keys.NEIGHBOUR_MASK).sum(-1).float()
+            out["messages_per_agent_step"] = float(masked_mean(gate * degree, active))
+    episodes = episode_metrics(batch)
+    n = len(episodes["success_rate"])
+    out["episodes"] = n
+    for name in ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions"):
+        out[name] = float(episodes[name].mean()) if n else float("nan")
+    return out
+
+
+def write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    with open(tmp, "w") as fh:
+        json.dump(data, fh, indent=2, default=float)
+    tmp.replace(path)
+
+
+__all__ = ["CheckpointError", "NonFiniteLossError", "train", "rollout_stats", "write_json"]
