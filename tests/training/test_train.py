@@ -10,7 +10,7 @@ import torch
 from tensordict import TensorDict
 
 from ucmar import keys
-from ucmar.config import CommConfig, SelectorConfig
+from ucmar.config import CommConfig, ConfigError, SelectorConfig
 from ucmar.losses.objective import UcmarLoss
 from ucmar.pipeline import run_experiment
 from ucmar.strategies import build_policy
@@ -135,6 +135,15 @@ def test_checkpoint_of_another_config_is_refused(tiny):
     other = replace(cfg, resume=True, comm=STRATEGY_CONFIGS["none"])
     with pytest.raises(CheckpointError, match="comm.name: checkpoint 'ucmar' != the resumed run 'none'"):
         loop.train(other)
+
+
+def test_a_finished_run_is_not_overwritten(tiny):
+    cfg = tiny()
+    loop.train(cfg)
+    before = (Path(cfg.run_dir) / "metrics.csv").read_text()
+    with pytest.raises(ConfigError, match="already holds a run; resume=true continues it"):
+        loop.train(cfg)
+    assert (Path(cfg.run_dir) / "metrics.csv").read_text() == before
 
 
 def test_communication_penalty_subtracts_lambda_per_open_gate():

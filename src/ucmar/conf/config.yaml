@@ -19,7 +19,7 @@ run_dir: ${hydra:runtime.output_dir}
 
 hydra:
   run:
-    dir: runs/${comm.name}_${env.family}_n${env.num_agents}_s${seed}
+    dir: runs/${now:%Y%m%d-%H%M%S}_${comm.name}_${env.family}_n${env.num_agents}_s${seed}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.override_dirname}

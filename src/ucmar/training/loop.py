@@ -19,7 +19,7 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType
 
 from ucmar import keys
-from ucmar.config import ExperimentConfig, as_dict, to_dataclass, validate
+from ucmar.config import ConfigError, ExperimentConfig, as_dict, to_dataclass, validate
 from ucmar.evaluation import make_env_from_config
 from ucmar.losses.objective import UcmarLoss, masked_mean
 from ucmar.metrics import episode_metrics
@@ -74,6 +74,9 @@ def train(cfg) -> tuple[Policy, dict]:
     frames_per_batch = algo.num_envs * algo.rollout_steps
     iterations = math.ceil(algo.total_frames / frames_per_batch)
     start, checkpoint_path = 0, run_dir / CHECKPOINT_NAME
+    if not cfg.resume and (checkpoint_path.exists() or (run_dir / "metrics.csv").exists()):
+        raise ConfigError(f"{str(run_dir)!r} already holds a run; resume=true continues it, "
+                          "or choose another directory (hydra.run.dir=...)")
     state = None
     if cfg.resume and checkpoint_path.is_file():
         state = load_checkpoint(checkpoint_path)

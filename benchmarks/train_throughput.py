@@ -1,0 +1,137 @@
+"""Training throughput: agent-steps per second of collection plus PPO updates.
+
+Every ucmar strategy runs through ``ucmar.training.loop.train`` (the real loop: batched
+env, collector, GAE, 4 epochs x 4 minibatches); its per-iteration wall time is read from
+the run's ``metrics.csv``. Beside them runs the plain TorchRL multi-agent PPO recipe of
+TorchRL's MARL tutorial: ``PettingZooWrapper`` over the same POGEMA env, ``MultiAgentMLP``
+actor (shared, decentralised) and critic (shared, centralised), ``ClipPPOLoss`` and
+``GAE``, with the same frames per batch, epochs and minibatches. The first iteration of
+each is warm-up and is not counted.
+
+    python benchmarks/train_throughput.py [--agents 8 32] [--iterations 3] [--frames 1024]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from ucmar.config import AlgoConfig, EnvConfig, ExperimentConfig, LoggerConfig, RewardSettings
+from ucmar.strategies import comm_preset
+from ucmar.training.loop import train
+
+STRATEGIES = ("none", "always", "random", "nearest", "ic3net", "tarmac", "ucmar")
+SIZE, DENSITY, HORIZON = 16, 0.3, 64
+
+
+def ucmar_rate(name: str, n: int, iterations: int, frames: int, num_envs: int) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = ExperimentConfig(
+            env=EnvConfig(family="random", num_agents=n, size=SIZE, max_steps=HORIZON,
+                          reward=RewardSettings(shaping=0.1), map_options={"density": DENSITY}),
+            comm=comm_preset(name),
+            algo=AlgoConfig(total_frames=frames * (iterations + 1), num_envs=num_envs,
+                            rollout_steps=frames // num_envs),
+            logger=LoggerConfig(backend="none", mode="disabled", progress=False),
+            run_dir=tmp, checkpoint_every=10**6,
+        )
+        train(cfg)
+        with open(Path(tmp) / "metrics.csv") as fh:
+            rows = list(csv.DictReader(fh))[1:]
+    seconds = sum(float(r["iteration_s"]) for r in rows)
+    return len(rows) * frames * n / seconds
+
+
+def plain_torchrl_rate(n: int, iterations: int, frames: int) -> float:
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torch import nn
+    from torchrl.collectors import Collector
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    from torchrl.modules import MultiAgentMLP, ProbabilisticActor
+    from torchrl.objectives import ClipPPOLoss, ValueEstimators
+
+    from ucmar.envs import make_pettingzoo_env
+
+    group = {"agents": [f"agent_{i}" for i in range(n)]}
+    env = PettingZooWrapper(make_pettingzoo_env("random", n, size=SIZE, max_steps=HORIZON,
+                                                density=DENSITY,
+                                                reward={"shaping": 0.1}),
+                            use_mask=True, group_map=group)
+    obs_dim = 3 * 11 * 11
+    flatten = TensorDictModule(lambda o: o.flatten(-3), in_keys=[("agents", "observation")],
+                               out_keys=[("agents", "flat")])
+    actor_net = TensorDictModule(
+        MultiAgentMLP(obs_dim, 5, n_agents=n, centralised=False, share_params=True,
+                      depth=2, num_cells=64, activation_class=nn.Tanh),
+        in_keys=[("agents", "flat")], out_keys=[("agents", "logits")])
+    actor = ProbabilisticActor(
+        TensorDictSequential(flatten, actor_net),
+        in_keys=[("agents", "logits")], out_keys=[("agents", "action")],
+        distribution_class=torch.distributions.Categorical, return_log_prob=True,
+        log_prob_key=("agents", "sample_log_prob"))
+    critic = TensorDictSequential(flatten, TensorDictModule(
+        MultiAgentMLP(obs_dim, 1, n_agents=n, centralised=True, share_params=True, depth=2,
+                      num_cells=64, activation_class=nn.Tanh),
+        in_keys=[("agents", "flat")], out_keys=[("agents", "state_value")]))
+    loss = ClipPPOLoss(actor, critic, entropy_coeff=0.01, normalize_advantage=True)
+    loss.set_keys(reward=("agents", "reward"), action=("agents", "action"),
+                  sample_log_prob=("agents", "sample_log_prob"),
+                  value=("agents", "state_value"), done=("agents", "done"),
+                  terminated=("agents", "terminated"), advantage=("agents", "advantage"),
+                  value_target=("agents", "value_target"))
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
+    optim = torch.optim.Adam(loss.parameters(), 3e-4)
+    collector = Collector(env, actor, frames_per_batch=frames,
+                          total_frames=frames * (iterations + 1))
+    times = []
+    t0 = time.perf_counter()
+    for batch in collector:
+        with torch.no_grad():
+            loss.value_estimator(batch, params=loss.critic_network_params,
+                                 target_params=loss.target_critic_network_params)
+        flat = batch.reshape(-1)
+        for _ in range(4):
+            for idx in torch.randperm(flat.shape[0]).chunk(4):
+                out = loss(flat[idx])
+                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                optim.zero_grad()
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(loss.parameters(), 0.5)
+                optim.step()
+        collector.update_policy_weights_()
+        times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+    collector.shutdown()
+    return iterations * frames * n / sum(times[1:])
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agents", type=int, nargs="+", default=[8, 32])
+    parser.add_argument("--iterations", type=int, default=3)
+    parser.add_argument("--frames", type=int, default=1024, help="env steps per iteration")
+    parser.add_argument("--num-envs", type=int, default=16)
+    args = parser.parse_args()
+    print(f"training agent-steps/s (collection + 4x4 PPO updates), random {SIZE}x{SIZE} "
+          f"maps, {args.frames} env steps per iteration, mean over {args.iterations} "
+          f"iterations after one warm-up; torch threads {torch.get_num_threads()}")
+    for n in args.agents:
+        plain = plain_torchrl_rate(n, args.iterations, args.frames)
+        print(f"N={n:>3}  plain TorchRL recipe (PettingZooWrapper + MultiAgentMLP + "
+              f"ClipPPOLoss): {plain:>8.0f}", flush=True)
+        rates = {}
+        for name in STRATEGIES:
+            rates[name] = ucmar_rate(name, n, args.iterations, args.frames, args.num_envs)
+            print(f"N={n:>3}  {name:>8}: {rates[name]:>8.0f}  ({rates[name] / plain:5.1f}x plain)",
+                  flush=True)
+        print(f"N={n:>3}  none / plain = {rates['none'] / plain:.1f}x (target >= 5);  "
+              f"ucmar / none = {rates['ucmar'] / rates['none']:.2f} (target >= 0.6)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
