@@ -42,6 +42,17 @@ def make_env_from_config(cfg: EnvConfig, *, num_envs: int | None, seed: int, spl
     )
 
 
+def with_policy_transforms(env, core=None):
+    """``env`` with what a recurrent core needs: TorchRL's ``InitTracker`` (``is_init``
+    resets the state at episode starts) and a primer that zeroes ``hidden``. Unchanged when
+    ``core`` is None."""
+    if core is None:
+        return env
+    from torchrl.envs import Compose, InitTracker, TransformedEnv
+
+    return TransformedEnv(env, Compose(InitTracker(), core.make_tensordict_primer(env.num_agents)))
+
+
 class UniformRandomPolicy(TensorDictModuleBase):
     """Reference: every agent picks one of the 5 actions uniformly at random."""
 
@@ -112,13 +123,14 @@ def first_episode_per_row(rollout: TensorDictBase) -> TensorDictBase:
 @torch.no_grad()
 def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = 32, num_envs: int = 8,
                     seed: int = 0, num_agents: int | None = None, greedy: bool = False,
-                    hard_gate=None) -> EvalResult:
+                    hard_gate=None, core=None) -> EvalResult:
     """Run ``policy`` (any TensorDict module writing ``("agents", "action")``) on
     ``episodes`` held-out instances; ``num_agents`` overrides the trained agent count
-    (zero-shot scaling). ``hard_gate`` is the student gate to switch to execution mode."""
+    (zero-shot scaling). ``hard_gate`` is the student gate to switch to execution mode;
+    ``core`` the policy's recurrent core, if any."""
     num_envs = min(num_envs, episodes)
-    env = make_env_from_config(env_cfg, num_envs=num_envs, seed=0, split="eval",
-                               num_agents=num_agents)
+    env = with_policy_transforms(make_env_from_config(
+        env_cfg, num_envs=num_envs, seed=0, split="eval", num_agents=num_agents), core)
     previous = getattr(hard_gate, "hard", None)
     if hard_gate is not None:
         hard_gate.hard = True

@@ -98,6 +98,9 @@ def test_resumed_run_repeats_the_uninterrupted_one(tiny, tmp_path, monkeypatch):
     assert len(read_rows(broken.run_dir)) == 2
     loop.train(replace(broken, resume=True))
     assert read_rows(broken.run_dir) == read_rows(full.run_dir)
+    # resuming a finished run does nothing
+    _, last = loop.train(replace(broken, resume=True))
+    assert last["frames"] == 128 and read_rows(broken.run_dir) == read_rows(full.run_dir)
 
 
 def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tiny, monkeypatch):
@@ -204,3 +207,12 @@ def test_beta_g_zero_leaves_the_gate_network_untouched_by_the_gate_loss(tiny):
     assert all(g is None or torch.count_nonzero(g) == 0 for g in grads)
     grads = _gate_grad(cfg, beta_g=1.0)
     assert any(g is not None and torch.count_nonzero(g) > 0 for g in grads)
+
+
+def test_recurrent_core_trains_end_to_end(tiny):  # its resets: tests/modules/test_actor.py
+    cfg = tiny(comm=STRATEGY_CONFIGS["ic3net"], model=replace(tiny().model, recurrent="gru"))
+    summary = run_experiment(cfg)
+    rows = read_rows(cfg.run_dir)
+    assert len(rows) == 4 and all(torch.isfinite(torch.tensor(float(r["loss_objective"])))
+                                  for r in rows)
+    assert 0.0 <= summary["eval"]["success_rate"][0] <= 1.0

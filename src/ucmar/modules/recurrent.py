@@ -130,4 +130,4 @@ class RecurrentCore(TensorDictModuleBase):
                 spec[group] = Composite(leaves, shape=(n_agents,))
             else:
                 spec.update(Composite(leaves))
-        return TensorDictPrimer(spec, reset_key=None)
+        return TensorDictPrimer(spec, reset_key="_reset", expand_specs=True)

@@ -20,7 +20,7 @@ from torchrl.envs.utils import ExplorationType
 
 from ucmar import keys
 from ucmar.config import ConfigError, ExperimentConfig, as_dict, to_dataclass, validate
-from ucmar.evaluation import make_env_from_config
+from ucmar.evaluation import make_env_from_config, with_policy_transforms
 from ucmar.losses.objective import UcmarLoss, masked_mean
 from ucmar.metrics import episode_metrics
 from ucmar.strategies import Policy, build_policy
@@ -64,8 +64,10 @@ def train(cfg) -> tuple[Policy, dict]:
     random.seed(cfg.seed), np.random.seed(cfg.seed), torch.manual_seed(cfg.seed)
 
     # --- environment, policy, loss, optimiser: all built before any work starts
-    env = make_env_from_config(cfg.env, num_envs=algo.num_envs, seed=cfg.seed, split="train")
-    policy = build_policy(cfg.comm, cfg.model, env.core.observation_side).to(cfg.device)
+    base_env = make_env_from_config(cfg.env, num_envs=algo.num_envs, seed=cfg.seed,
+                                    split="train")
+    policy = build_policy(cfg.comm, cfg.model, base_env.core.observation_side).to(cfg.device)
+    env = with_policy_transforms(base_env, policy.parts.core)
     loss_fn = UcmarLoss(policy, clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
                         beta_g=algo.beta_g, beta_c=algo.beta_c, beta_e=algo.beta_e,
                         kappa=algo.kappa, normalize_advantage=algo.normalize_advantage)
@@ -84,6 +86,8 @@ def train(cfg) -> tuple[Policy, dict]:
         policy.load_state_dict(state["policy"])
         optimiser.load_state_dict(state["optimiser"])
         start = state["iteration"]
+        if start >= iterations:  # the run had finished: nothing left to do
+            return policy, {"iteration": start - 1, "frames": state["frames"]}
     with open(run_dir / "config.yaml", "w") as fh:
         yaml.safe_dump(as_dict(cfg), fh, sort_keys=False)
 
@@ -94,7 +98,7 @@ def train(cfg) -> tuple[Policy, dict]:
         auto_register_policy_transforms=False,
     )
     if state is not None:  # after the collector's own reset, so that nothing is consumed
-        env.core.restore_schedule(state["env_schedule"])
+        base_env.core.restore_schedule(state["env_schedule"])
         set_rng_state(state["rng"])
     logger = RunLogger(cfg.logger, run_dir, as_dict(cfg), start_iteration=start,
                        total_frames=iterations * frames_per_batch,
@@ -145,13 +149,12 @@ def train(cfg) -> tuple[Policy, dict]:
                 save_checkpoint(checkpoint_path, policy=policy.state_dict(),
                                 optimiser=optimiser.state_dict(), iteration=iteration + 1,
                                 frames=frames, config=as_dict(cfg),
-                                env_schedule=env.core.schedule(), env=env.describe())
+                                env_schedule=base_env.core.schedule(),
+                                env=base_env.describe())
             t0 = time.perf_counter()
     finally:
         logger.close()
         collector.shutdown()
-    if start >= iterations and state is not None:
-        row = {"iteration": iterations - 1, "frames": state["frames"]}
     return policy, row
 
 

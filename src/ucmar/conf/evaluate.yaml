@@ -1,0 +1,33 @@
+# python -m ucmar.evaluate: evaluate a checkpoint on held-out instances (see ucmar/evaluate.py).
+#   python -m ucmar.evaluate checkpoint=runs/ucmar_random_n8_s0/checkpoint.pt env=mazes episodes=32
+# env: null = the checkpoint's own env; env=<preset> takes a preset of conf/env (random,
+# mazes, warehouse; `file` for maps.yaml files: env.map_options.path=... map_name=...),
+# which may then be edited (env.size=16, env.map_options.density=0.3, ...). Only
+# env.obs_radius must match the checkpoint (the network's input is (3, 2R+1, 2R+1)).
+defaults:
+  - base_evaluate
+  - env: null
+  - _self_
+  - override hydra/job_logging: stdout
+
+checkpoint: ???
+episodes: 32
+num_agents: null     # overrides the env's agent count (zero-shot scaling)
+references: false    # also evaluate uniform_random and astar on the same instances
+out: null            # null: <checkpoint's folder>/eval/<family>_n<N>/
+num_threads: null
+eval:
+  seed: null         # null: the checkpoint's eval.seed (the instances of its results.json)
+  num_envs: 8
+  greedy: false
+
+# write nothing but the results: no outputs/ folder, no .hydra/, no log file
+hydra:
+  output_subdir: null
+  run:
+    dir: .
+  sweep:
+    dir: .
+    subdir: .
+  job:
+    chdir: false
