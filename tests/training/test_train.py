@@ -172,7 +172,7 @@ def test_gae_stops_at_each_agents_own_termination():
     t = torch.tensor
     batch = TensorDict({
         "agents": {"active": torch.ones(1, 2, 2, dtype=torch.bool)},
-        "next": {"agents": {
+        "next": {"done": torch.zeros(1, 2, 1, dtype=torch.bool), "agents": {
             "active": torch.ones(1, 2, 2, dtype=torch.bool),
             "reward": t([[[[1.0], [0.0]], [[0.0], [0.0]]]]),
             "done": t([[[[True], [False]], [[True], [False]]]]),
@@ -216,3 +216,26 @@ def test_recurrent_core_trains_end_to_end(tiny):  # its resets: tests/modules/te
     assert len(rows) == 4 and all(torch.isfinite(torch.tensor(float(r["loss_objective"])))
                                   for r in rows)
     assert 0.0 <= summary["eval"]["success_rate"][0] <= 1.0
+
+
+def test_gae_reuses_the_next_steps_value_only_inside_an_episode(tiny):
+    """V(next) from one pass over the batch must equal a separate pass over ("next")."""
+    from ucmar.evaluation import make_env_from_config
+
+    cfg = tiny()
+    torch.manual_seed(0)
+    env = make_env_from_config(cfg.env, num_envs=2, seed=0, split="train")
+    policy = build_policy(cfg.comm, cfg.model, env.core.observation_side)
+    roll = env.rollout(40, policy.actor, break_when_any_done=False)  # max_steps 16: resets
+    assert roll.get(("next", "done")).any()
+    compute_advantages(roll, policy.value, 0.9, 0.8)
+    fast = roll.get(keys.ADVANTAGE).clone()
+    from torchrl.objectives.value.functional import vec_generalized_advantage_estimate
+
+    with torch.no_grad():
+        value = policy.value(roll.clone()).get(keys.STATE_VALUE)
+        next_value = policy.value(roll.get("next").clone()).get(keys.STATE_VALUE)
+    slow, _ = vec_generalized_advantage_estimate(
+        0.9, 0.8, value, next_value, roll.get(("next", *keys.REWARD)),
+        roll.get(("next", *keys.DONE)), roll.get(("next", *keys.TERMINATED)), time_dim=1)
+    torch.testing.assert_close(fast, slow)

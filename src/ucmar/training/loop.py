@@ -113,7 +113,7 @@ def train(cfg) -> tuple[Policy, dict]:
             compute_advantages(batch, policy.value, algo.gamma, algo.gae_lambda)
 
             # --- PPO epochs over shuffled minibatches of transitions
-            flat = batch.reshape(-1)
+            flat = batch.exclude("next").reshape(-1)  # the loss reads the step itself only
             sums: dict[str, float] = {}
             updates = 0
             for _ in range(algo.epochs):
