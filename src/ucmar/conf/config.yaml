@@ -22,12 +22,10 @@ hydra:
     dir: runs/${now:%Y%m%d-%H%M%S}_${comm.name}_${env.family}_n${env.num_agents}_s${seed}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.override_dirname}
+    # every job's own folder; the analyses read each run's config.yaml, not this name
+    subdir: ${hydra.job.num}_${comm.name}_${env.family}_n${env.num_agents}_s${seed}
   job:
     chdir: false
-    config:
-      override_dirname:
-        exclude_keys: [resume, logger, logger.progress]
 
 eval:
   episodes: 32
