@@ -67,7 +67,8 @@ class CommConfig:
 @dataclass
 class ModelConfig:
     hidden: int = 64  # d, the size of z_obs
-    conv_channels: int = 32
+    conv_channels: int = 16
+    encoder: str = "cnn"  # cnn (the paper's CNN + MLP) | mlp
     message_dim: int = 64
     recurrent: str | None = None  # null | gru | lstm
     quantiles: int = 16  # K
@@ -136,6 +137,7 @@ CHOICES = {
     "comm.selector.distance": ("chebyshev", "manhattan", "euclidean"),
     "comm.teacher.target": ("binary", "soft", "action_flip"),
     "model.recurrent": (None, "gru", "lstm"),
+    "model.encoder": ("cnn", "mlp"),
     "logger.backend": ("csv", "wandb", "tensorboard", "none"),
     "logger.mode": ("offline", "online", "disabled"),
 }

@@ -173,3 +173,16 @@ def test_recurrent_core_is_init_resets_state(cell):
     assert out.get(("next", "agents")).batch_size == (2, 3)
     with pytest.raises(ValueError, match="rnn"):
         RecurrentCore(cell="rnn")
+
+
+def test_mlp_encoder_option_builds_an_actor_of_the_same_interface(agent_td):
+    from ucmar.modules import ObservationEncoder
+
+    parts = build_actor(messenger="none", gate="constant", gate_value=0.0, d=16,
+                        encoder_kind="mlp")
+    td = parts.actor(agent_td(n=3))
+    assert td.get(keys.Z_OBS).shape[-1] == 16
+    n_params = sum(p.numel() for p in parts.encoder.parameters())
+    assert n_params == (3 * 11 * 11) * 16 + 16 + 16 * 16 + 16  # two Linear layers
+    with pytest.raises(ValueError, match="'rnn'.*cnn"):
+        ObservationEncoder(kind="rnn")

@@ -85,7 +85,10 @@ def radar(ax, axis_labels, series: dict, styles: dict | None = None, title: str 
         ax.fill(closed, vals + vals[:1], color=line.get_color(), alpha=fill_alpha)
     ax.set_xticks(angles)
     ax.set_xticklabels(axis_labels, fontsize=7)
-    ax.tick_params(axis="x", pad=16)
+    ax.tick_params(axis="x", pad=10)
+    for text, angle in zip(ax.get_xticklabels(), angles):  # keep labels off the circle
+        c = np.cos(angle)
+        text.set_horizontalalignment("left" if c > 0.1 else "right" if c < -0.1 else "center")
     ax.set_ylim(0.0, 1.05)
     ax.set_yticks([0.25, 0.5, 0.75, 1.0])
     ax.set_yticklabels([])

@@ -84,6 +84,7 @@ def build_actor(
     tarmac_neighbours: bool = False,
     d: int = 64,
     conv_channels: int = 32,
+    encoder_kind: str = "cnn",
     message_dim: int = 64,
     recurrent: str | None = None,
     in_channels: int = 3,
@@ -109,6 +110,8 @@ def build_actor(
         tarmac_neighbours: restrict TarMAC to the selected neighbours (plus itself).
         d: size of ``z_obs`` (and of ``z_fuse``, and of the recurrent state).
         conv_channels: encoder conv channels.
+        encoder_kind: ``"cnn"`` (the paper's CNN + MLP) or ``"mlp"`` (see
+            :class:`ObservationEncoder`).
         message_dim: size of ``Msg``.
         recurrent: None, ``"gru"`` or ``"lstm"`` (:class:`RecurrentCore` over ``z_obs``).
         in_channels, obs_size, n_actions: observation channels, side ``S``, actions.
@@ -118,7 +121,7 @@ def build_actor(
         raise ValueError(f"messenger={messenger!r} is not one of {MESSENGERS}")
     if gate not in GATES:
         raise ValueError(f"gate={gate!r} is not one of {GATES}")
-    encoder = ObservationEncoder(in_channels, obs_size, d, conv_channels)
+    encoder = ObservationEncoder(in_channels, obs_size, d, conv_channels, kind=encoder_kind)
     core = RecurrentCore(d, cell=recurrent) if recurrent is not None else None
     needs_selector = messenger == "attention" or (messenger == "tarmac" and tarmac_neighbours)
     selector = NeighbourSelector(radius, top_k, distance) if needs_selector else None

@@ -12,13 +12,18 @@ from torch import nn
 
 from ucmar import keys
 
+ENCODERS = ("cnn", "mlp")
+
 
 class ObservationEncoder(TensorDictModuleBase):
     """CNN + MLP encoder of the local view, parameters shared across agents.
 
-    ``conv3x3(C -> c) -> ELU -> conv3x3 stride 2 (c -> c) -> ELU -> flatten -> Linear -> ELU``.
-    The stride-2 second conv keeps the Linear small (``c * ceil(S/2)^2`` inputs), so the
-    encoder stays cheap on CPU for hundreds of agents.
+    ``kind="cnn"`` (the paper's): ``conv3x3(C -> c) -> ELU -> conv3x3 stride 2 (c -> c) ->
+    ELU -> flatten -> Linear -> ELU``. The stride-2 second conv keeps the Linear small
+    (``c * ceil(S/2)^2`` inputs), so the encoder stays cheap on CPU for hundreds of agents.
+    ``kind="mlp"``: ``flatten -> Linear(C S^2 -> d) -> ELU -> Linear(d -> d) -> ELU``, the
+    network of TorchRL's multi-agent PPO recipe, about 10x cheaper (for speed comparisons
+    and quick experiments).
 
     Keys:
         in: ``observation`` float ``(*B, N, C, S, S)``.
@@ -29,6 +34,7 @@ class ObservationEncoder(TensorDictModuleBase):
         obs_size: ``S = 2R + 1``.
         d: output size.
         channels: conv channels ``c``.
+        kind: ``"cnn"`` or ``"mlp"``.
     """
 
     def __init__(
@@ -37,6 +43,7 @@ class ObservationEncoder(TensorDictModuleBase):
         obs_size: int = 11,
         d: int = 64,
         channels: int = 32,
+        kind: str = "cnn",
         *,
         in_keys: Sequence[NestedKey] = (keys.OBSERVATION,),
         out_keys: Sequence[NestedKey] = (keys.Z_OBS,),
@@ -46,21 +53,30 @@ class ObservationEncoder(TensorDictModuleBase):
         self.out_keys = list(out_keys)
         self.in_channels = in_channels
         self.obs_size = obs_size
+        if kind not in ENCODERS:
+            raise ValueError(f"kind={kind!r} is not valid; expected one of {ENCODERS}")
         reduced = (obs_size + 1) // 2
-        self.net = nn.Sequential(
-            nn.Conv2d(in_channels, channels, 3, padding=1),
-            nn.ELU(),
-            nn.Conv2d(channels, channels, 3, stride=2, padding=1),
-            nn.ELU(),
-            nn.Flatten(),
-            nn.Linear(channels * reduced * reduced, d),
-            nn.ELU(),
-        )
+        if kind == "cnn":
+            self.net = nn.Sequential(
+                nn.Conv2d(in_channels, channels, 3, padding=1),
+                nn.ELU(),
+                nn.Conv2d(channels, channels, 3, stride=2, padding=1),
+                nn.ELU(),
+                nn.Flatten(),
+                nn.Linear(channels * reduced * reduced, d),
+                nn.ELU(),
+            )
+        else:
+            self.net = nn.Sequential(
+                nn.Flatten(), nn.Linear(in_channels * obs_size * obs_size, d), nn.ELU(),
+                nn.Linear(d, d), nn.ELU(),
+            )
 
     def encode(self, observation: torch.Tensor) -> torch.Tensor:
         """``(*B, N, C, S, S)`` -> ``(*B, N, d)``."""
         lead = observation.shape[:-3]
-        flat = observation.reshape(-1, *observation.shape[-3:]).to(self.net[0].weight.dtype)
+        dtype = next(self.net.parameters()).dtype
+        flat = observation.reshape(-1, *observation.shape[-3:]).to(dtype)
         return self.net(flat).reshape(*lead, -1)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -1,5 +1,6 @@
 hidden: 64
-conv_channels: 32
+conv_channels: 16
+encoder: cnn
 message_dim: 64
 recurrent: null
 quantiles: 16
