@@ -6,7 +6,9 @@ the run's ``metrics.csv``. Beside them runs the plain TorchRL multi-agent PPO re
 TorchRL's MARL tutorial: ``PettingZooWrapper`` over the same POGEMA env, ``MultiAgentMLP``
 actor (shared, decentralised) and critic (shared, centralised), ``ClipPPOLoss`` and
 ``GAE``, with the same frames per batch, epochs and minibatches. The first iteration of
-each is warm-up and is not counted.
+each is warm-up and is not counted. ``none-mlp`` / ``ucmar-mlp`` run ucmar's pipeline with
+the recipe's own network (``model.encoder=mlp``), which separates the pipeline's speed
+from the cost of the paper's CNN.
 
     python benchmarks/train_throughput.py [--agents 8 32] [--iterations 3] [--frames 1024]
 """
@@ -21,7 +23,14 @@ from pathlib import Path
 
 import torch
 
-from ucmar.config import AlgoConfig, EnvConfig, ExperimentConfig, LoggerConfig, RewardSettings
+from ucmar.config import (
+    AlgoConfig,
+    EnvConfig,
+    ExperimentConfig,
+    LoggerConfig,
+    ModelConfig,
+    RewardSettings,
+)
 from ucmar.strategies import comm_preset
 from ucmar.training.loop import train
 
@@ -29,12 +38,13 @@ STRATEGIES = ("none", "always", "random", "nearest", "ic3net", "tarmac", "ucmar"
 SIZE, DENSITY, HORIZON = 16, 0.3, 64
 
 
-def ucmar_rate(name: str, n: int, iterations: int, frames: int, num_envs: int) -> float:
+def ucmar_rate(name: str, n: int, iterations: int, frames: int, num_envs: int,
+               encoder: str = "cnn") -> float:
     with tempfile.TemporaryDirectory() as tmp:
         cfg = ExperimentConfig(
             env=EnvConfig(family="random", num_agents=n, size=SIZE, max_steps=HORIZON,
                           reward=RewardSettings(shaping=0.1), map_options={"density": DENSITY}),
-            comm=comm_preset(name),
+            comm=comm_preset(name), model=ModelConfig(encoder=encoder),
             algo=AlgoConfig(total_frames=frames * (iterations + 1), num_envs=num_envs,
                             rollout_steps=frames // num_envs),
             logger=LoggerConfig(backend="none", mode="disabled", progress=False),
@@ -116,7 +126,9 @@ def main():
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--frames", type=int, default=1024, help="env steps per iteration")
     parser.add_argument("--num-envs", type=int, default=16)
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     args = parser.parse_args()
+    torch.set_num_threads(args.threads)
     print(f"training agent-steps/s (collection + 4x4 PPO updates), random {SIZE}x{SIZE} "
           f"maps, {args.frames} env steps per iteration, mean over {args.iterations} "
           f"iterations after one warm-up; torch threads {torch.get_num_threads()}")
@@ -129,8 +141,14 @@ def main():
             rates[name] = ucmar_rate(name, n, args.iterations, args.frames, args.num_envs)
             print(f"N={n:>3}  {name:>8}: {rates[name]:>8.0f}  ({rates[name] / plain:5.1f}x plain)",
                   flush=True)
-        print(f"N={n:>3}  none / plain = {rates['none'] / plain:.1f}x (target >= 5);  "
-              f"ucmar / none = {rates['ucmar'] / rates['none']:.2f} (target >= 0.6)", flush=True)
+        for name in ("none", "ucmar"):  # the recipe's own network in ucmar's pipeline
+            rates[f"{name}-mlp"] = ucmar_rate(name, n, args.iterations, args.frames,
+                                              args.num_envs, encoder="mlp")
+            print(f"N={n:>3}  {name + '-mlp':>9}: {rates[name + '-mlp']:>8.0f}  "
+                  f"({rates[name + '-mlp'] / plain:5.1f}x plain)", flush=True)
+        print(f"N={n:>3}  none / plain = {rates['none'] / plain:.1f}x, none-mlp / plain = "
+              f"{rates['none-mlp'] / plain:.1f}x (target >= 5);  ucmar / none = "
+              f"{rates['ucmar'] / rates['none']:.2f} (target >= 0.6)", flush=True)
 
 
 if __name__ == "__main__":
