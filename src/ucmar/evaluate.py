@@ -3,7 +3,7 @@
 Hydra app; its config is ``conf/evaluate.yaml``. Examples::
 
     # the checkpoint's own env (env omitted), 64 held-out episodes
-    python -m ucmar.evaluate checkpoint=runs/ucmar_random_n8_s0/checkpoint.pt episodes=64
+    python -m ucmar.evaluate checkpoint=runs/RUN/checkpoint.pt episodes=64
     # out of distribution: another map family (a preset of conf/env)
     python -m ucmar.evaluate checkpoint=.../checkpoint.pt env=mazes episodes=32
     # zero-shot scaling: 32 agents on the checkpoint's env, with the two references
@@ -11,6 +11,9 @@ Hydra app; its config is ``conf/evaluate.yaml``. Examples::
     # a map of a maps.yaml file (default file: the shipped example maps)
     python -m ucmar.evaluate checkpoint=.../checkpoint.pt env=file \
         env.map_options.path=maps.yaml env.map_options.map_name=room-8x8 num_agents=4
+
+A path holding ``=`` or ``,`` (reserved by Hydra's override grammar) is quoted inside the
+override: ``"checkpoint='/data/lr=3e-4,seed=0/checkpoint.pt'"``.
 
 Only the actor runs (paper Section 5.8): no teacher, no critic, the student gate
 thresholded (``hard_gate``), each agent seeing its own observation and its selected

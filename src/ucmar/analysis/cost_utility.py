@@ -129,9 +129,12 @@ def plot(data, out_png: Path, y: str, jitter: float, title: str) -> Path:
             ax.set_title(f"{fam}: {ylabel} vs {cost_label}\n({caption})", fontsize=9)
             ax.set_ylim(-0.12, 1.12)
             ax.grid(alpha=0.3)
-            if j == 1:
-                ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5),
-                          frameon=False)
+        handles = {}  # every method of the row, also those with one panel only
+        for a in axes[i]:
+            for h, lab in zip(*a.get_legend_handles_labels()):
+                handles.setdefault(lab, h)
+        axes[i, 1].legend(handles.values(), handles.keys(), fontsize=7, loc="center left",
+                          bbox_to_anchor=(1.02, 0.5), frameon=False)
     import textwrap
 
     fig.suptitle("\n".join(textwrap.wrap(title, 120)), fontsize=10)

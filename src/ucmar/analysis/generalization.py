@@ -284,7 +284,7 @@ def _geometry(env: dict) -> str:
 
 def _plot_scaling(curves, out_png: Path, train_agents: int) -> Path:
     fams = C.order_families({f for f, _ in curves})
-    fig, axes = plt.subplots(1, len(fams), figsize=(max(4.8 * len(fams), 7.0), 3.8),
+    fig, axes = plt.subplots(1, len(fams), figsize=(max(4.8 * len(fams), 7.0), 4.2),
                              squeeze=False)
     for ax, fam in zip(axes[0], fams):
         captions = []
@@ -312,7 +312,7 @@ def _plot_scaling(curves, out_png: Path, train_agents: int) -> Path:
         ax.legend(fontsize=7, frameon=False)
     fig.suptitle(f"Table 1: zero-shot scaling, trained with {train_agents} agents\n"
                  "success rate: mean over seeds, 95% intervals across seeds", fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 0.9))
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=110)
     plt.close(fig)

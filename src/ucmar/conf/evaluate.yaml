@@ -1,5 +1,5 @@
 # python -m ucmar.evaluate: evaluate a checkpoint on held-out instances (see ucmar/evaluate.py).
-#   python -m ucmar.evaluate checkpoint=runs/ucmar_random_n8_s0/checkpoint.pt env=mazes episodes=32
+#   python -m ucmar.evaluate checkpoint=runs/RUN/checkpoint.pt env=mazes episodes=32
 # env: null = the checkpoint's own env; env=<preset> takes a preset of conf/env (random,
 # mazes, warehouse; `file` for maps.yaml files: env.map_options.path=... map_name=...),
 # which may then be edited (env.size=16, env.map_options.density=0.3, ...). Only
