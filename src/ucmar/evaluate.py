@@ -300,10 +300,6 @@ class EvaluateConfig:
 
 _cs = ConfigStore.instance()
 _cs.store(name="base_evaluate", node=EvaluateConfig)
-# maps of a maps.yaml file: `env=file env.map_options.path=... env.map_options.map_name=...`
-# (a conf/env/file.yaml, if one is added, takes precedence over this node)
-_cs.store(group="env", name="file", node=EnvConfig(
-    family="file", num_agents=4, size=None, map_options={"path": None, "map_name": "room-8x8"}))
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")

@@ -135,16 +135,22 @@ def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = 32, num_envs:
     if hard_gate is not None:
         hard_gate.hard = True
     collected: dict[str, list[torch.Tensor]] = {}
-    try:
-        for r in range(math.ceil(episodes / num_envs)):
-            env.set_seed(seed * 1_000_003 + r)
-            mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
-            with set_exploration_type(mode):
-                rollout = env.rollout(env_cfg.max_steps, policy, break_when_any_done=False)
-            for k, v in episode_metrics(first_episode_per_row(rollout)).items():
-                collected.setdefault(k, []).append(v)
-    finally:
-        if hard_gate is not None:
-            hard_gate.hard = previous
+    with torch.random.fork_rng():  # sampled actions and gates repeat; the caller's RNG is kept
+        torch.manual_seed(seed)
+        try:
+            _collect(env, policy, env_cfg, episodes, num_envs, seed, greedy, collected)
+        finally:
+            if hard_gate is not None:
+                hard_gate.hard = previous
     per_episode = {k: torch.cat(v)[:episodes] for k, v in collected.items()}
     return EvalResult.from_episodes(per_episode)
+
+
+def _collect(env, policy, env_cfg, episodes, num_envs, seed, greedy, collected):
+    for r in range(math.ceil(episodes / num_envs)):
+        env.set_seed(seed * 1_000_003 + r)
+        mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+        with set_exploration_type(mode):
+            rollout = env.rollout(env_cfg.max_steps, policy, break_when_any_done=False)
+        for k, v in episode_metrics(first_episode_per_row(rollout)).items():
+            collected.setdefault(k, []).append(v)

@@ -15,7 +15,8 @@ Per finished episode, with ``N`` agents, ``L`` the episode length (steps taken) 
 - ``gate_rate`` (CommCost, Eq. 44): ``sum g / (#active agent-steps)``, the fraction of
   active agent-steps whose hard gate was open.
 - ``messages_per_agent_step``: ``sum g_i |N_i| / (#active agent-steps)``, messages
-  actually fused per active agent-step; this one exceeds 1 for always-on communication,
+  actually fused per active agent-step (``|N_i|``: the selected neighbours, or all other
+  active agents for IC3Net and TarMAC); this one exceeds 1 for always-on communication,
   as the paper's CommCost figure does.
 - ``episode_length``: ``L``.
 
@@ -110,10 +111,7 @@ def _gate_metrics(rollout, done, rows, times):
     """Gate rate and messages per agent-step over each ended episode's steps."""
     active = rollout.get(keys.ACTIVE).float()  # (R, T, N)
     gate = rollout.get(keys.GATE).reshape(active.shape).float() * active
-    if keys.NEIGHBOUR_MASK in rollout.keys(True):
-        degree = rollout.get(keys.NEIGHBOUR_MASK).sum(-1).float()
-    else:
-        degree = torch.zeros_like(gate)
+    degree = message_degree(rollout)
     # episode index of every step within its row: steps after the k-th done belong to k
     episode = torch.cumsum(done.long(), -1) - done.long()
     gates, messages, steps = [], [], []
@@ -127,6 +125,15 @@ def _gate_metrics(rollout, done, rows, times):
         "gate_rate": torch.stack(gates) / steps if gates else torch.zeros(0),
         "messages_per_agent_step": torch.stack(messages) / steps if messages else torch.zeros(0),
     }
+
+
+def message_degree(rollout: TensorDictBase) -> torch.Tensor:
+    """``|N_i|`` per agent-step ``(*B, N)``: the selected neighbours, or, for strategies
+    without a selector (IC3Net, TarMAC, which reach every agent), the other active agents."""
+    if keys.NEIGHBOUR_MASK in rollout.keys(True):
+        return rollout.get(keys.NEIGHBOUR_MASK).sum(-1).float()
+    active = rollout.get(keys.ACTIVE).float()
+    return (active.sum(-1, keepdim=True) - 1.0).clamp_min(0.0) * active
 
 
 def mean_and_interval(values, confidence: float = 0.95,

@@ -22,7 +22,7 @@ from ucmar import keys
 from ucmar.config import ConfigError, ExperimentConfig, as_dict, to_dataclass, validate
 from ucmar.evaluation import make_env_from_config, with_policy_transforms
 from ucmar.losses.objective import UcmarLoss, masked_mean
-from ucmar.metrics import episode_metrics
+from ucmar.metrics import episode_metrics, message_degree
 from ucmar.strategies import Policy, build_policy
 from ucmar.training.advantages import compute_advantages, penalise_communication
 from ucmar.training.checkpoint import (
@@ -167,9 +167,7 @@ def rollout_stats(batch) -> dict[str, float]:
     if keys.GATE in batch.keys(True):
         gate = batch.get(keys.GATE).squeeze(-1)
         out["gate_rate"] = float(masked_mean(gate, active))
-        if keys.NEIGHBOUR_MASK in batch.keys(True):
-            degree = batch.get(keys.NEIGHBOUR_MASK).sum(-1).float()
-            out["messages_per_agent_step"] = float(masked_mean(gate * degree, active))
+        out["messages_per_agent_step"] = float(masked_mean(gate * message_degree(batch), active))
     episodes = episode_metrics(batch)
     n = len(episodes["success_rate"])
     out["episodes"] = n
