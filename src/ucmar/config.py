@@ -77,7 +77,7 @@ class ModelConfig:
 
 @dataclass
 class AlgoConfig:
-    total_frames: int = 200_000  # env steps summed over the env batch
+    total_frames: int = 100_000  # env steps summed over the env batch
     num_envs: int = 16
     rollout_steps: int = 64
     epochs: int = 4

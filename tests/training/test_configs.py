@@ -76,3 +76,16 @@ def test_bad_values_are_refused_with_the_value_and_the_choices(override, message
 def test_unknown_key_is_refused():
     with pytest.raises(ConfigError, match="radious"):
         to_dataclass({"comm": {"selector": {"radious": 3}}})
+
+
+def test_group_files_mirror_the_dataclass_defaults():
+    """conf/algo/mappo.yaml, conf/model/default.yaml, conf/logger/csv.yaml and the eval block
+    restate the schema's defaults: a default lives in one place, stated twice."""
+    from dataclasses import asdict
+
+    from ucmar.config import ExperimentConfig
+
+    composed = to_dataclass(compose_cfg(["run_dir=."]))
+    schema = ExperimentConfig()
+    for section in ("algo", "model", "logger", "eval"):
+        assert asdict(getattr(composed, section)) == asdict(getattr(schema, section)), section

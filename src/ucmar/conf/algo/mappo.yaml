@@ -1,5 +1,5 @@
 # MAPPO (shared parameters) with the ucmar loss terms of Eq. 36.
-total_frames: 150000
+total_frames: 100000
 num_envs: 16
 rollout_steps: 64
 epochs: 4
