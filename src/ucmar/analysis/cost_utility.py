@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ucmar.analysis import common as C
-from ucmar.analysis.plots import plt
+from ucmar.analysis.plots import plt, save_figure
 
 NAME = "cost_utility"
 COSTS = (("gate_rate", "gate rate (CommCost, Eq. 44)"),
@@ -139,10 +139,7 @@ def plot(data, out_png: Path, y: str, jitter: float, title: str) -> Path:
 
     fig.suptitle("\n".join(textwrap.wrap(title, 120)), fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 1 - 0.08 / len(fams)))
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png)
 
 
 def main(argv=None):

@@ -43,7 +43,7 @@ from pathlib import Path
 from matplotlib.ticker import ScalarFormatter
 
 from ucmar.analysis import common as C
-from ucmar.analysis.plots import plt, radar_figure
+from ucmar.analysis.plots import plt, radar_figure, save_figure
 
 NAME = "generalization"
 DEFAULT_METHODS = ("none", "always", "random@0.5", "ucmar")
@@ -313,10 +313,7 @@ def _plot_scaling(curves, out_png: Path, train_agents: int) -> Path:
     fig.suptitle(f"Table 1: zero-shot scaling, trained with {train_agents} agents\n"
                  "success rate: mean over seeds, 95% intervals across seeds", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.92))
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png)
 
 
 def main(argv=None):

@@ -21,6 +21,15 @@ CURVES = (
 )
 
 
+def save_figure(fig, out_png: str | Path, dpi: int = 110) -> Path:
+    """Write ``fig`` to ``out_png`` (folders made as needed) and close it."""
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=dpi)
+    plt.close(fig)
+    return out_png
+
+
 def read_csv(path: str | Path) -> list[dict]:
     with open(path, newline="") as fh:
         return [{k: _num(v) for k, v in row.items()} for row in csv.DictReader(fh)]
@@ -53,10 +62,7 @@ def plot_training_curves(csv_path: str | Path, out_png: str | Path, title: str =
         fig.suptitle(title)
     fig.tight_layout()
     out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png)
 
 
 def _finite(v) -> bool:
@@ -122,7 +128,4 @@ def radar_figure(panels: list[dict], out_png: str | Path, suptitle: str = "",
                  va="bottom", fontsize=7)
     fig.tight_layout(rect=(0, 0.06 / rows, 1, 1 - 0.07 / rows))
     out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png)

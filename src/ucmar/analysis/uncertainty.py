@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ucmar.analysis import common as C
-from ucmar.analysis.plots import plt
+from ucmar.analysis.plots import plt, save_figure
 from ucmar.metrics import mean_and_interval
 
 NAME = "uncertainty"
@@ -200,10 +200,7 @@ def _plot(data, fams, out_png: Path, args) -> Path:
                  + (f", trailing mean over {args.smooth} iterations" if args.smooth > 1 else ""),
                  fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png)
 
 
 if __name__ == "__main__":
