@@ -8,7 +8,12 @@ from pathlib import Path
 import torch
 
 from ucmar.config import as_dict
-from ucmar.evaluation import AStarPolicy, UniformRandomPolicy, evaluate_policy
+from ucmar.evaluation import (
+    AStarPolicy,
+    UniformRandomPolicy,
+    evaluate_policy,
+    make_env_from_config,
+)
 from ucmar.training.loop import setup, train, write_json
 
 RESULTS_JSON = "results.json"
@@ -72,7 +77,13 @@ def run_experiment(cfg) -> dict:
     }
     write_json(run_dir / RESULTS_JSON, summary)
     from ucmar.analysis.plots import plot_training_curves
+    from ucmar.envs.render import render_map_instance
 
+    sample = make_env_from_config(cfg.env, num_envs=None, seed=ev.seed, split="eval")
+    sample.reset()
+    (run_dir / "figures").mkdir(exist_ok=True)
+    render_map_instance(sample.instance(), run_dir / "figures" / "map.png",
+                        title=f"a held-out {cfg.env.family} instance")
     plot_training_curves(run_dir / "metrics.csv", run_dir / "figures" / "training_curves.png",
                          title=f"{cfg.comm.name} on {cfg.env.family} ({cfg.env.num_agents} agents)")
     _print_summary(summary)

@@ -8,7 +8,7 @@ Hydra app; its config lives in ``ucmar/conf`` (``conf/`` in the repository). Exa
 
 A run directory receives ``config.yaml``, ``metrics.csv``, ``checkpoint.pt``,
 ``eval_episodes.csv``, ``results.json``, ``policy.pt`` (the decentralised actor alone) and
-``figures/*.png``.
+``figures/training_curves.png``, ``figures/map.png``.
 """
 
 from __future__ import annotations

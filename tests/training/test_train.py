@@ -57,7 +57,8 @@ def test_run_experiment_writes_results_figures_and_an_exported_actor(tiny):
     cfg = tiny(eval=replace(tiny().eval, references=True))
     summary = run_experiment(cfg)
     run = Path(cfg.run_dir)
-    for name in ("results.json", "eval_episodes.csv", "policy.pt", "figures/training_curves.png"):
+    for name in ("results.json", "eval_episodes.csv", "policy.pt", "figures/training_curves.png",
+                 "figures/map.png"):
         assert (run / name).is_file(), name
     saved = json.loads((run / "results.json").read_text())
     assert set(saved["references"]) == {"uniform_random", "astar"}

@@ -139,3 +139,32 @@ def render_map_instance(instance, path: str | os.PathLike | None = None,
     """Draw a ``MapInstance`` with its agents at their starts (``title`` = its name)."""
     return render_instance(instance.obstacles, instance.starts, instance.goals, path=path,
                            title=instance.name if title is None else title, **kwargs)
+
+
+def main(argv=None) -> None:
+    """``python -m ucmar.envs.render FAMILY [--agents N] [--seed S] [--out PNG] [k=v ...]``:
+    draw one instance of a map family (options as ``key=value``, e.g. ``density=0.2``)."""
+    import argparse
+
+    import yaml
+
+    from ucmar.envs.maps import generate
+
+    parser = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
+    parser.add_argument("family")
+    parser.add_argument("--agents", type=int, default=8)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--size", type=int, default=None)
+    parser.add_argument("--out", default=None, help="default: <family>.png")
+    parser.add_argument("options", nargs="*", help="generator options as key=value")
+    args = parser.parse_intermixed_args(argv)
+    options = dict(o.split("=", 1) for o in args.options)
+    options = {k: yaml.safe_load(v) for k, v in options.items()}
+    inst = generate(args.family, args.agents, seed=args.seed, size=args.size, **options)
+    out = args.out or f"{args.family}.png"
+    render_map_instance(inst, out, title=f"{inst.name} ({inst.height}x{inst.width})")
+    print(out)
+
+
+if __name__ == "__main__":
+    main()
