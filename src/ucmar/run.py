@@ -28,12 +28,16 @@ ConfigStore.instance().store(name="base_config", node=ExperimentConfig)
 def main(cfg: DictConfig) -> float:
     from ucmar.pipeline import run_experiment
     from ucmar.training.checkpoint import CheckpointError
+    from ucmar.training.loop import NonFiniteLossError
 
     try:
         results = run_experiment(cfg)
-    except (ConfigError, CheckpointError) as exc:
+    except (ConfigError, CheckpointError) as exc:  # bad input: nothing was started
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
+    except NonFiniteLossError as exc:  # training diverged: the last good checkpoint is kept
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(3)
     return results["eval"]["success_rate"][0]
 
 
