@@ -59,6 +59,7 @@ class CommConfig:
     gate_value: float = 1.0  # for gate=constant
     gate_p: float = 0.5  # for gate=random
     tau_g: float = 0.5  # hard-gate threshold at execution (Eq. 21)
+    gate_detach: bool = True  # the student gate reads z_obs without gradient (G_phi only)
     rounds: int = 2  # TarMAC rounds
     selector: SelectorConfig = field(default_factory=SelectorConfig)
     teacher: TeacherConfig = field(default_factory=TeacherConfig)

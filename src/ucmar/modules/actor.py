@@ -50,13 +50,14 @@ class ActorParts:
     head: PolicyHead
 
 
-def _make_gate(gate: str, d: int, gate_value: float, gate_p: float, tau_g: float):
+def _make_gate(gate: str, d: int, gate_value: float, gate_p: float, tau_g: float,
+               gate_detach: bool = True):
     if gate == "constant":
         return ConstantGate(gate_value)
     if gate == "random":
         return RandomGate(gate_p)
     if gate == "student":
-        return StudentGate(d, hidden=d, threshold=tau_g)
+        return StudentGate(d, hidden=d, threshold=tau_g, detach_input=gate_detach)
     return IC3NetGate(d)
 
 
@@ -77,6 +78,7 @@ def build_actor(
     gate_value: float = 1.0,
     gate_p: float = 0.5,
     tau_g: float = 0.5,
+    gate_detach: bool = True,
     rounds: int = 2,
     radius: float | None = None,
     top_k: int | None = None,
@@ -105,6 +107,8 @@ def build_actor(
         messenger: ``"none"``, ``"attention"``, ``"tarmac"`` or ``"ic3net"``.
         gate: ``"constant"`` (``gate_value``), ``"random"`` (``gate_p``), ``"student"``
             (threshold ``tau_g``) or ``"ic3net"``.
+        gate_detach: the student gate reads ``z_obs`` without gradient (see
+            :class:`StudentGate`).
         rounds: TarMAC rounds.
         radius, top_k, distance: :class:`NeighbourSelector` options.
         tarmac_neighbours: restrict TarMAC to the selected neighbours (plus itself).
@@ -125,7 +129,7 @@ def build_actor(
     core = RecurrentCore(d, cell=recurrent) if recurrent is not None else None
     needs_selector = messenger == "attention" or (messenger == "tarmac" and tarmac_neighbours)
     selector = NeighbourSelector(radius, top_k, distance) if needs_selector else None
-    gate_module = _make_gate(gate, d, gate_value, gate_p, tau_g)
+    gate_module = _make_gate(gate, d, gate_value, gate_p, tau_g, gate_detach)
     messenger_module = _make_messenger(messenger, d, message_dim, rounds, tarmac_neighbours)
     fusion = MessageFusion(d, d_msg=message_dim)
     head = PolicyHead(d, n_actions, hidden=d)

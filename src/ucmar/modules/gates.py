@@ -134,6 +134,10 @@ class StudentGate(_Gate):
         hidden: hidden width of ``G_phi``.
         threshold: ``tau_g`` of Eq. 21.
         hard: True for execution, False for training, None to follow the exploration type.
+        detach_input: read ``z_obs`` without gradient (default), so that the gate loss (and
+            the policy gradient through the soft gate) train ``G_phi`` only, not the
+            encoder. With ``False`` the teacher's near-coin-flip targets early in training
+            reach the shared encoder and slowed learning badly (docs/results.md).
     """
 
     def __init__(
@@ -142,6 +146,7 @@ class StudentGate(_Gate):
         hidden: int = 64,
         threshold: float = 0.5,
         hard: bool | None = None,
+        detach_input: bool = True,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE),
         out_keys: Sequence[NestedKey] = _GATE_KEYS,
@@ -152,10 +157,11 @@ class StudentGate(_Gate):
         self.net = nn.Sequential(nn.Linear(d, hidden), nn.ELU(), nn.Linear(hidden, 1))
         self.threshold = float(threshold)
         self.hard = hard
+        self.detach_input = detach_input
 
     def prob(self, z_obs: torch.Tensor) -> torch.Tensor:
         """``g_hat`` ``(*B, N, 1)`` from ``z_obs`` ``(*B, N, d)``."""
-        return torch.sigmoid(self.net(z_obs))
+        return torch.sigmoid(self.net(z_obs.detach() if self.detach_input else z_obs))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         z = tensordict.get(self.in_keys[0])

@@ -87,7 +87,8 @@ def actor_kwargs(comm: CommConfig, model: ModelConfig, obs_size: int = 11) -> di
     """The :func:`~ucmar.modules.actor.build_actor` arguments a config asks for."""
     sel = comm.selector
     return dict(messenger=comm.messenger, gate=comm.gate, gate_value=comm.gate_value,
-                gate_p=comm.gate_p, tau_g=comm.tau_g, rounds=comm.rounds, radius=sel.radius,
+                gate_p=comm.gate_p, tau_g=comm.tau_g, gate_detach=comm.gate_detach,
+                rounds=comm.rounds, radius=sel.radius,
                 top_k=sel.top_k, distance=sel.distance, d=model.hidden,
                 conv_channels=model.conv_channels, encoder_kind=model.encoder,
                 message_dim=model.message_dim,
