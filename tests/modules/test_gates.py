@@ -223,3 +223,20 @@ def test_ic3net_gate_mode_at_execution():
         td = gate(z_td(z))
     assert td.get(keys.GATE).squeeze(-1).tolist() == [1.0, 0.0]
     assert torch.equal(td.get(keys.GATE_WEIGHT), td.get(keys.GATE))
+
+
+def test_student_gate_loss_trains_the_gate_network_only_by_default():
+    torch.manual_seed(0)
+    encoder = torch.nn.Linear(4, 8)
+    z = encoder(torch.randn(2, 3, 4))
+    for detach, encoder_gets_grad in ((True, False), (False, True)):
+        gate = StudentGate(8, hidden=8, detach_input=detach)
+        encoder.zero_grad()
+        td = gate(z_td(z))
+        loss = torch.nn.functional.binary_cross_entropy(td.get(keys.GATE_PROB),
+                                                        torch.ones(2, 3, 1))
+        loss.backward(retain_graph=True)
+        assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in gate.parameters())
+        reached = encoder.weight.grad is not None and encoder.weight.grad.abs().sum() > 0
+        assert reached == encoder_gets_grad
+    assert StudentGate(8).detach_input is True
