@@ -74,7 +74,8 @@ class RunLogger:
             self._bar.n = step
             self._bar.set_postfix(reward=f"{row.get('reward', float('nan')):.3f}",
                                   SR=f"{row.get('success_rate', float('nan')):.2f}",
-                                  gate=f"{row.get('gate_rate', float('nan')):.2f}")
+                                  gate=f"{row.get('gate_rate', float('nan')):.2f}",
+                                  refresh=False)
             self._bar.refresh()
 
     def _write_csv(self) -> None:
