@@ -77,26 +77,12 @@ def make_run(tmp_path):
 def tiny_run(tmp_path_factory):
     """A real run directory (train + held-out eval + results.json) from a tiny config:
     3 agents on an 8x8 Random map, obs_radius 5, ~2 s."""
-    from ucmar.config import (
-        AlgoConfig,
-        EnvConfig,
-        EvalConfig,
-        ExperimentConfig,
-        LoggerConfig,
-        ModelConfig,
-    )
+    from helpers import tiny_config
+
     from ucmar.pipeline import run_experiment
 
     run_dir = tmp_path_factory.mktemp("tiny") / "comm=ucmar,env=random,seed=0"
-    cfg = ExperimentConfig(
-        env=EnvConfig(family="random", num_agents=3, size=8, max_steps=16,
-                      map_options={"density": 0.2}),
-        model=ModelConfig(hidden=16, conv_channels=8, message_dim=16, quantiles=4),
-        algo=AlgoConfig(total_frames=64, num_envs=2, rollout_steps=16, epochs=1,
-                        minibatches=2),
-        logger=LoggerConfig(backend="none", mode="disabled", progress=False),
-        eval=EvalConfig(episodes=4, num_envs=2, references=False),
-        run_dir=str(run_dir), checkpoint_every=2, num_threads=1,
-    )
+    cfg = tiny_config(run_dir)
+    cfg.algo.total_frames = 64
     run_experiment(cfg)
     return run_dir
