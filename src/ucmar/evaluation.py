@@ -27,6 +27,7 @@ from ucmar import keys
 from ucmar.config import EnvConfig
 from ucmar.envs import PogemaEnv
 from ucmar.metrics import episode_metrics, summarize
+from ucmar.modules import hard_gates
 
 
 def make_env_from_config(cfg: EnvConfig, *, num_envs: int | None, seed: int, split: str,
@@ -131,17 +132,11 @@ def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = 32, num_envs:
     num_envs = min(num_envs, episodes)
     env = with_policy_transforms(make_env_from_config(
         env_cfg, num_envs=num_envs, seed=0, split="eval", num_agents=num_agents), core)
-    previous = getattr(hard_gate, "hard", None)
-    if hard_gate is not None:
-        hard_gate.hard = True
     collected: dict[str, list[torch.Tensor]] = {}
-    with torch.random.fork_rng():  # sampled actions and gates repeat; the caller's RNG is kept
+    # sampled actions and gates repeat (the caller's RNG is kept); the gate thresholded
+    with torch.random.fork_rng(), hard_gates(hard_gate):
         torch.manual_seed(seed)
-        try:
-            _collect(env, policy, env_cfg, episodes, num_envs, seed, greedy, collected)
-        finally:
-            if hard_gate is not None:
-                hard_gate.hard = previous
+        _collect(env, policy, env_cfg, episodes, num_envs, seed, greedy, collected)
     per_episode = {k: torch.cat(v)[:episodes] for k, v in collected.items()}
     return EvalResult.from_episodes(per_episode)
 

@@ -87,12 +87,11 @@ def episode_metrics(rollout: TensorDictBase) -> dict[str, torch.Tensor]:
     rows, times = torch.nonzero(done, as_tuple=True)
     end = nxt[rows, times]
     arrived = end.get(keys.ARRIVED).float()
-    n = arrived.shape[-1]
     length = end.get(keys.STEP_COUNT).reshape(-1).float()
     arrival = end.get(keys.ARRIVAL_STEP).float()
     cost = torch.where(arrived.bool(), arrival, length[:, None])
     any_arrived = arrived.any(-1)
-    last = torch.where(arrived.bool(), arrival, torch.zeros_like(arrival)).amax(-1) if n else length
+    last = torch.where(arrived.bool(), arrival, torch.zeros_like(arrival)).amax(-1)
     out = {
         "success_rate": arrived.mean(-1),
         "episode_success": arrived.all(-1).float(),

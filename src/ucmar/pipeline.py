@@ -14,6 +14,7 @@ from ucmar.evaluation import (
     evaluate_policy,
     make_env_from_config,
 )
+from ucmar.modules import hard_gates
 from ucmar.training.loop import setup, train, write_json
 
 RESULTS_JSON = "results.json"
@@ -27,15 +28,8 @@ def export_actor(policy, path: Path) -> None:
     Load it with plain torch: ``actor = torch.load(path, weights_only=False)``; it maps a
     tensordict with the env's keys to ``("agents", "action")``.
     """
-    gate = policy.parts.gate
-    previous = getattr(gate, "hard", None)
-    if hasattr(gate, "hard"):
-        gate.hard = True
-    try:
+    with hard_gates(policy.parts.gate):
         torch.save(policy.actor, path)
-    finally:
-        if hasattr(gate, "hard"):
-            gate.hard = previous
 
 
 def write_episodes_csv(path: Path, results: dict) -> None:

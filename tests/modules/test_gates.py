@@ -240,3 +240,20 @@ def test_student_gate_loss_trains_the_gate_network_only_by_default():
         reached = encoder.weight.grad is not None and encoder.weight.grad.abs().sum() > 0
         assert reached == encoder_gets_grad
     assert StudentGate(8).detach_input is True
+
+
+def test_hard_gates_switches_to_execution_inside_the_block_only():
+    from ucmar.modules import hard_gates
+
+    gate = StudentGate(4, hidden=4)
+    z = torch.randn(2, 3, 4)
+    with hard_gates(gate):
+        td = gate(z_td(z))
+        assert torch.equal(td.get(keys.GATE_WEIGHT), td.get(keys.GATE))
+    assert gate.hard is None
+    td = gate(z_td(z))  # training again: the soft probability multiplies the message
+    assert torch.equal(td.get(keys.GATE_WEIGHT), td.get(keys.GATE_PROB))
+    constant = ConstantGate(1.0)
+    with hard_gates(constant), hard_gates(None):
+        pass
+    assert not hasattr(constant, "hard")

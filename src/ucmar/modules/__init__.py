@@ -15,6 +15,7 @@ from ucmar.modules.gates import (
     RandomGate,
     StudentGate,
     execution_mode,
+    hard_gates,
     replay_enabled,
     replay_stochastic,
 )
@@ -48,6 +49,7 @@ __all__ = [
     "build_actor",
     "execution_mode",
     "gather_agents",
+    "hard_gates",
     "masked_softmax",
     "pairwise_distance",
     "quantile_mad",

@@ -75,6 +75,22 @@ def replay_enabled() -> bool:
     return getattr(_state, "replay", False)
 
 
+@contextmanager
+def hard_gates(gate) -> Iterator[None]:
+    """Within this block, ``gate`` (if it has a ``hard`` switch, as the student and IC3Net
+    gates do) runs in execution mode (Eq. 21-22); its setting comes back on exit. A gate
+    without the switch, or ``None``, is left alone."""
+    if gate is None or not hasattr(gate, "hard"):
+        yield
+        return
+    previous = gate.hard
+    gate.hard = True
+    try:
+        yield
+    finally:
+        gate.hard = previous
+
+
 def execution_mode(hard: bool | None) -> bool:
     """Resolve a gate's ``hard`` attribute: an explicit bool wins, None follows the
     exploration type (deterministic/mode/mean/median -> True; random or unset -> False)."""
