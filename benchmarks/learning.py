@@ -1,7 +1,7 @@
 """Learning benchmark: does training reach the paper's success rate on Random-8?
 
-Trains ``none`` (MAPPO) and ``ucmar`` on the default Random env (8 agents, 12x12,
-density 0.2, 64 steps) for a fixed frame budget, several seeds each, through the real
+Trains ``none`` (MAPPO) and ``ucmar`` on the default Random env of ``ExperimentConfig()``
+(8 agents, 12x12, density 0.2, 64 steps, shaping 0.1) for a fixed frame budget, several seeds each, through the real
 pipeline (``ucmar.pipeline.run_experiment``), and evaluates each on held-out instances
 (the eval split) beside a uniform random policy and POGEMA's A* on the same instances.
 Prints per-seed results, the mean over seeds with a 95% interval, and the wall time.
@@ -18,10 +18,9 @@ from pathlib import Path
 
 import torch
 
-from ucmar.config import AlgoConfig, EvalConfig, ExperimentConfig, LoggerConfig
+from ucmar.config import AlgoConfig, EvalConfig, ExperimentConfig, LoggerConfig, comm_preset
 from ucmar.metrics import mean_and_interval
 from ucmar.pipeline import run_experiment
-from ucmar.strategies import comm_preset
 
 
 def main():
@@ -46,10 +45,6 @@ def main():
                 logger=LoggerConfig(backend="none", mode="disabled", progress=False),
                 num_threads=args.threads,
             )
-            cfg.env.num_agents = 8
-            cfg.env.size = 12
-            cfg.env.reward.shaping = 0.1
-            cfg.env.map_options = {"density": 0.2}
             t0 = time.perf_counter()
             summary = run_experiment(cfg)
             minutes = (time.perf_counter() - t0) / 60

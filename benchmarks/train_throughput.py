@@ -29,9 +29,9 @@ from ucmar.config import (
     ExperimentConfig,
     LoggerConfig,
     ModelConfig,
-    RewardSettings,
+    RewardConfig,
+    comm_preset,
 )
-from ucmar.strategies import comm_preset
 from ucmar.training.loop import train
 
 STRATEGIES = ("none", "always", "random", "nearest", "ic3net", "tarmac", "ucmar")
@@ -43,7 +43,7 @@ def ucmar_rate(name: str, n: int, iterations: int, frames: int, num_envs: int,
     with tempfile.TemporaryDirectory() as tmp:
         cfg = ExperimentConfig(
             env=EnvConfig(family="random", num_agents=n, size=SIZE, max_steps=HORIZON,
-                          reward=RewardSettings(shaping=0.1), map_options={"density": DENSITY}),
+                          reward=RewardConfig(shaping=0.1), map_options={"density": DENSITY}),
             comm=comm_preset(name), model=ModelConfig(encoder=encoder),
             algo=AlgoConfig(total_frames=frames * (iterations + 1), num_envs=num_envs,
                             rollout_steps=frames // num_envs),

@@ -1,21 +1,56 @@
-"""Typed configuration: dataclasses mirrored by the YAML files in ``conf/``.
+"""Typed configuration: the dataclasses are the one source of every default.
 
-Hydra checks types against these schemas when it composes a config; :func:`validate`
-then checks ranges and choices, so that a bad value stops a run before any work starts
-with a message that names the value and what is allowed. ``docs/configuration.md`` is
-the reference of every field.
+``ExperimentConfig()`` is the experiment that ``python -m ucmar.run`` runs without
+overrides. The YAML files of ``conf/`` hold only what a preset changes from these
+defaults (Hydra merges each group file onto the dataclass schema; :func:`comm_preset` and
+:func:`env_preset` do the same merge without Hydra). Hydra checks types against the
+schemas; :func:`validate` then checks ranges and choices, so that a bad value stops a run
+before any work starts with a message that names the value and what is allowed. The valid
+choices of every option are written once, in :data:`CHOICES` (the modules import their
+tuples from here). ``docs/configuration.md`` is the reference of every field.
+
+This module imports neither torch nor the strategy registry: strategy names are checked
+where strategies are built (:func:`ucmar.strategies.build_policy`).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
 from typing import Any
 
+import yaml
 from omegaconf import DictConfig, OmegaConf
+
+CONF_DIR = Path(__file__).resolve().parent / "conf"
+
+# --- the valid choices of every option with a fixed set of values (written once)
+ON_TARGET = ("finish", "nothing")
+COLLISION_SYSTEMS = ("priority", "block_both", "soft")
+MESSENGERS = ("none", "attention", "tarmac", "ic3net")
+GATES = ("constant", "random", "student", "ic3net")
+DISTANCES = ("chebyshev", "manhattan", "euclidean")
+TEACHER_TARGETS = ("binary", "soft", "action_flip")
+RECURRENT_CELLS = ("gru", "lstm")
+ENCODERS = ("cnn", "mlp")
+LOGGER_BACKENDS = ("csv", "wandb", "tensorboard", "none")
+LOGGER_MODES = ("offline", "online", "disabled")
 
 
 @dataclass
-class RewardSettings:
+class RewardConfig:
+    """The per-agent reward ``r_i = goal * (on_goal_i(t) - on_goal_i(t-1))
+    + shaping * (dist_i(t-1) - dist_i(t)) - step_cost`` for an agent active at ``t-1``.
+
+    ``goal`` is POGEMA's goal reward (1 on arrival; under ``on_target="nothing"`` an agent
+    that steps off its goal loses it again). ``shaping`` adds potential-based shaping on
+    the shortest-path distance to the goal (it leaves the optimal policy unchanged).
+    ``team=True`` gives every agent the mean of the individual rewards.
+
+    These class defaults are POGEMA's own reward (what :class:`~ucmar.envs.PogemaEnv`
+    gives without a ``reward``); the experiments' default is :class:`EnvConfig`'s.
+    """
+
     goal: float = 1.0
     step_cost: float = 0.0
     shaping: float = 0.0
@@ -24,14 +59,17 @@ class RewardSettings:
 
 @dataclass
 class EnvConfig:
+    """The env of :class:`~ucmar.envs.PogemaEnv`; ``map_options`` go to the family's map
+    generator (each family's own defaults, e.g. ``density``, live there)."""
+
     family: str = "random"
     num_agents: int = 8
-    size: int | None = None
+    size: int | None = 12  # null: the family's default size
     max_steps: int = 64
     on_target: str = "finish"
     collision_system: str = "priority"
     obs_radius: int = 5
-    reward: RewardSettings = field(default_factory=RewardSettings)
+    reward: RewardConfig = field(default_factory=lambda: RewardConfig(shaping=0.1))
     map_options: dict[str, Any] = field(default_factory=dict)
 
 
@@ -131,16 +169,16 @@ class ExperimentConfig:
 
 
 CHOICES = {
-    "env.on_target": ("finish", "nothing"),
-    "env.collision_system": ("priority", "block_both", "soft"),
-    "comm.messenger": ("none", "attention", "tarmac", "ic3net"),
-    "comm.gate": ("constant", "random", "student", "ic3net"),
-    "comm.selector.distance": ("chebyshev", "manhattan", "euclidean"),
-    "comm.teacher.target": ("binary", "soft", "action_flip"),
-    "model.recurrent": (None, "gru", "lstm"),
-    "model.encoder": ("cnn", "mlp"),
-    "logger.backend": ("csv", "wandb", "tensorboard", "none"),
-    "logger.mode": ("offline", "online", "disabled"),
+    "env.on_target": ON_TARGET,
+    "env.collision_system": COLLISION_SYSTEMS,
+    "comm.messenger": MESSENGERS,
+    "comm.gate": GATES,
+    "comm.selector.distance": DISTANCES,
+    "comm.teacher.target": TEACHER_TARGETS,
+    "model.recurrent": (None, *RECURRENT_CELLS),
+    "model.encoder": ENCODERS,
+    "logger.backend": LOGGER_BACKENDS,
+    "logger.mode": LOGGER_MODES,
 }
 
 
@@ -154,38 +192,74 @@ def to_dataclass(cfg: DictConfig | dict | ExperimentConfig) -> ExperimentConfig:
         return cfg
     if isinstance(cfg, DictConfig):
         cfg = OmegaConf.to_container(cfg, resolve=True)
-    return _build(ExperimentConfig, cfg)
+    return _build(ExperimentConfig(), cfg)
 
 
-def _build(cls, data: dict):
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(data) - set(known))
+def _build(default, data: dict):
+    """``default`` (a dataclass instance) with the values of ``data``, nested dicts merged
+    onto the nested defaults: the merge Hydra does onto the schema."""
+    known = {f.name for f in fields(default)}
+    unknown = sorted(set(data) - known)
     if unknown:
-        raise ConfigError(f"unknown config key(s) {unknown} in {cls.__name__}; "
+        raise ConfigError(f"unknown config key(s) {unknown} in {type(default).__name__}; "
                           f"valid keys: {sorted(known)}")
-    kwargs = {}
+    changes = {}
     for name, value in data.items():
-        default = getattr(cls(), name)
-        kwargs[name] = _build(type(default), value) if is_dataclass(default) and isinstance(value, dict) else value
-    return cls(**kwargs)
+        current = getattr(default, name)
+        nested = is_dataclass(current) and isinstance(value, dict)
+        changes[name] = _build(current, value) if nested else value
+    return replace(default, **changes)
 
 
 def as_dict(cfg: ExperimentConfig) -> dict:
     return asdict(cfg)
 
 
+def _preset(group: str, name: str) -> dict:
+    path = CONF_DIR / group / f"{name}.yaml"
+    if not path.is_file():
+        presets = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+        raise ConfigError(f"{group}={name!r} has no preset; expected one of {presets}")
+    return yaml.safe_load(path.read_text()) or {}
+
+
+def comm_preset(name: str) -> CommConfig:
+    """The :class:`CommConfig` of strategy ``name``: ``conf/comm/{name}.yaml`` merged onto
+    the defaults, as Hydra composes ``comm={name}`` (the files are the one place where each
+    strategy's settings are written down)."""
+    return to_dataclass({"comm": _preset("comm", name)}).comm
+
+
+def env_preset(name: str) -> EnvConfig:
+    """The :class:`EnvConfig` of ``conf/env/{name}.yaml`` merged onto the defaults, as
+    Hydra composes ``env={name}``."""
+    return to_dataclass({"env": _preset("env", name)}).env
+
+
+def env_name(env: EnvConfig | dict) -> str:
+    """The family, with the map's name for the file family (``file-room-8x8``)."""
+    env = asdict(env) if isinstance(env, EnvConfig) else env
+    family = env.get("family", "?")
+    map_name = (env.get("map_options") or {}).get("map_name")
+    return f"file-{map_name}" if family == "file" and map_name else family
+
+
+def env_label(env: EnvConfig | dict) -> str:
+    """``<family>_n<N>`` (``file-<map_name>_n<N>`` for maps from a file): the name of an
+    evaluation folder."""
+    env = asdict(env) if isinstance(env, EnvConfig) else env
+    return f"{env_name(env)}_n{env['num_agents']}"
+
+
 def validate(cfg: ExperimentConfig) -> ExperimentConfig:
     """Check ranges and choices; raise :class:`ConfigError` naming the first bad value."""
-    from ucmar.envs.maps import MAP_FAMILIES
-    from ucmar.strategies import STRATEGIES
+    from ucmar.envs.maps import MAP_FAMILIES  # light: numpy and the map generators
 
     def bad(path, value, allowed):
         raise ConfigError(f"{path}={value!r} is not valid; expected {allowed}")
 
     if cfg.env.family not in MAP_FAMILIES:
         bad("env.family", cfg.env.family, f"one of {sorted(MAP_FAMILIES)}")
-    if cfg.comm.name not in STRATEGIES:
-        bad("comm.name", cfg.comm.name, f"one of {sorted(STRATEGIES)}")
     for path, allowed in CHOICES.items():
         value = _get(cfg, path)
         if value not in allowed:

@@ -58,7 +58,15 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from ucmar import keys
-from ucmar.config import ConfigError, EnvConfig, EvalConfig, as_dict, to_dataclass, validate
+from ucmar.config import (
+    ConfigError,
+    EnvConfig,
+    EvalConfig,
+    as_dict,
+    env_label,
+    to_dataclass,
+    validate,
+)
 from ucmar.training.checkpoint import CheckpointError, load_checkpoint
 
 EVAL_SUMMARY = "eval_summary.json"
@@ -105,16 +113,6 @@ def _flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
-def env_label(env: EnvConfig | dict) -> str:
-    """``<family>_n<N>``, ``file-<map_name>_n<N>`` for maps from a file."""
-    env = asdict(env) if isinstance(env, EnvConfig) else env
-    family = env["family"]
-    name = (env.get("map_options") or {}).get("map_name")
-    if family == "file" and name:
-        family = f"file-{name}"
-    return f"{family}_n{env['num_agents']}"
-
-
 def default_out_dir(checkpoint: str | Path, env: EnvConfig | dict) -> Path:
     return Path(checkpoint).resolve().parent / "eval" / env_label(env)
 
@@ -135,7 +133,7 @@ def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = 
     :class:`CheckpointError` (unreadable checkpoint, or :class:`IncompatibleCheckpointError`
     for an interface mismatch) or :class:`ConfigError` (a bad requested value).
     """
-    from ucmar.evaluation import make_env_from_config
+    from ucmar.envs.factory import make_env_from_config
     from ucmar.strategies import build_policy
 
     path = Path(path)

@@ -25,33 +25,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
 from ucmar.config import EnvConfig
-from ucmar.envs import PogemaEnv
+from ucmar.envs.factory import make_env_from_config, with_policy_transforms
 from ucmar.metrics import episode_metrics, summarize
 from ucmar.modules import hard_gates
-
-
-def make_env_from_config(cfg: EnvConfig, *, num_envs: int | None, seed: int, split: str,
-                         num_agents: int | None = None) -> PogemaEnv:
-    """A :class:`PogemaEnv` from an :class:`~ucmar.config.EnvConfig`."""
-    return PogemaEnv(
-        family=cfg.family, num_agents=num_agents or cfg.num_agents, size=cfg.size, seed=seed,
-        max_steps=cfg.max_steps, on_target=cfg.on_target, collision_system=cfg.collision_system,
-        obs_radius=cfg.obs_radius, batch_size=num_envs, split=split,
-        reward=dict(goal=cfg.reward.goal, step_cost=cfg.reward.step_cost,
-                    shaping=cfg.reward.shaping, team=cfg.reward.team),
-        **dict(cfg.map_options),
-    )
-
-
-def with_policy_transforms(env, core=None):
-    """``env`` with what a recurrent core needs: TorchRL's ``InitTracker`` (``is_init``
-    resets the state at episode starts) and a primer that zeroes ``hidden``. Unchanged when
-    ``core`` is None."""
-    if core is None:
-        return env
-    from torchrl.envs import Compose, InitTracker, TransformedEnv
-
-    return TransformedEnv(env, Compose(InitTracker(), core.make_tensordict_primer(env.num_agents)))
 
 
 class UniformRandomPolicy(TensorDictModuleBase):

@@ -59,6 +59,7 @@ METRICS: dict[str, Metric] = {
         Metric("episode_length", "Episode length", False),
     )
 }
+# the task metrics of every summary, table and radar (Section 7.1), in this order
 TASK_METRICS = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions")
 
 
@@ -91,12 +92,12 @@ def episode_metrics(rollout: TensorDictBase) -> dict[str, torch.Tensor]:
     arrival = end.get(keys.ARRIVAL_STEP).float()
     cost = torch.where(arrived.bool(), arrival, length[:, None])
     any_arrived = arrived.any(-1)
-    last = torch.where(arrived.bool(), arrival, torch.zeros_like(arrival)).amax(-1)
+    last_arrival = torch.where(arrived.bool(), arrival, torch.zeros_like(arrival)).amax(-1)
     out = {
         "success_rate": arrived.mean(-1),
         "episode_success": arrived.all(-1).float(),
         "sum_of_costs": cost.sum(-1),
-        "makespan": torch.where(any_arrived, last, length),
+        "makespan": torch.where(any_arrived, last_arrival, length),
         "collisions": end.get(keys.COLLISIONS).sum(-1).float(),
         "obstacle_bumps": end.get(keys.OBSTACLE_BUMPS).sum(-1).float(),
         "episode_length": length,

@@ -8,14 +8,12 @@ from pathlib import Path
 import torch
 
 from ucmar.config import as_dict
-from ucmar.evaluation import (
-    AStarPolicy,
-    UniformRandomPolicy,
-    evaluate_policy,
-    make_env_from_config,
-)
+from ucmar.envs.factory import make_env_from_config
+from ucmar.evaluation import AStarPolicy, UniformRandomPolicy, evaluate_policy
+from ucmar.figures import plot_training_curves
+from ucmar.metrics import TASK_METRICS
 from ucmar.modules import hard_gates
-from ucmar.training.loop import setup, train, write_json
+from ucmar.training.loop import setup, train_prepared, write_json
 
 RESULTS_JSON = "results.json"
 EVAL_CSV = "eval_episodes.csv"
@@ -49,7 +47,7 @@ def write_episodes_csv(path: Path, results: dict) -> None:
 
 def run_experiment(cfg) -> dict:
     cfg, run_dir = setup(cfg)
-    policy, last = train(cfg)
+    policy, last_row = train_prepared(cfg, run_dir)
     ev = cfg.eval
     results = {cfg.comm.name: evaluate_policy(
         policy.actor, cfg.env, episodes=ev.episodes, num_envs=ev.num_envs, seed=ev.seed,
@@ -65,12 +63,11 @@ def run_experiment(cfg) -> dict:
     export_actor(policy, run_dir / POLICY_FILE)
     summary = {
         "strategy": cfg.comm.name, "env": as_dict(cfg)["env"], "seed": cfg.seed,
-        "eval_episodes": ev.episodes, "eval_seed": ev.seed, "train_last": last,
+        "eval_episodes": ev.episodes, "eval_seed": ev.seed, "train_last": last_row,
         "eval": results[cfg.comm.name].summary,
         "references": {k: v.summary for k, v in results.items() if k != cfg.comm.name},
     }
     write_json(run_dir / RESULTS_JSON, summary)
-    from ucmar.analysis.plots import plot_training_curves
     from ucmar.envs.render import render_map_instance
 
     sample = make_env_from_config(cfg.env, num_envs=None, seed=ev.seed, split="eval")
@@ -87,8 +84,7 @@ def run_experiment(cfg) -> dict:
 def _print_summary(summary: dict) -> None:
     print(f"\n{summary['strategy']} on {summary['env']['family']}: "
           f"{summary['eval_episodes']} held-out episodes (mean [95% CI])")
-    names = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions",
-             "gate_rate")
+    names = (*TASK_METRICS, "gate_rate")
     table = {summary["strategy"]: summary["eval"], **summary["references"]}
     for policy, s in table.items():
         cells = [f"{n}={s[n][0]:.3f} [{s[n][1]:.3f}, {s[n][2]:.3f}]" for n in names if n in s]

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 import scipy.stats
-import yaml
 
-from ucmar.analysis import common as C
 from ucmar.analysis import generalization as G
+from ucmar.analysis.radar import RADAR_FLOOR
+from ucmar.analysis.runs import Run
 
 
 def write_eval(run_dir, env, strategy, episodes, n_episodes, seed=0, name=None):
@@ -29,21 +29,21 @@ def write_eval(run_dir, env, strategy, episodes, n_episodes, seed=0, name=None):
 
 
 def test_ood_env_is_the_target_preset_with_the_trained_agent_count(make_run):
-    run = C.Run.load(make_run("ucmar", "warehouse", 0, {"success_rate": [1.0]}, num_agents=6))
+    run = Run.load(make_run("ucmar", "warehouse", 0, {"success_rate": [1.0]}, num_agents=6))
     env = G.ood_env(run, "mazes")
-    preset = yaml.safe_load((C.CONF_DIR / "env" / "mazes.yaml").read_text())
-    assert env["family"] == "mazes" and env["num_agents"] == 6
-    assert env["size"] == preset["size"] and env["max_steps"] == preset["max_steps"]
+    # conf/env/mazes.yaml: 13x13 mazes; the horizon is EnvConfig's default (64)
+    assert (env["family"], env["num_agents"], env["size"], env["max_steps"]) == (
+        "mazes", 6, 13, 64)
 
 
 def test_scaled_env_keeps_agent_density(make_run):
-    run = C.Run.load(make_run("ucmar", "random", 0, {"success_rate": [1.0]}))  # 12x12, 8 agents
+    run = Run.load(make_run("ucmar", "random", 0, {"success_rate": [1.0]}))  # 12x12, 8 agents
     env = G.scaled_env(run, 32)
     assert (env["num_agents"], env["size"], env["max_steps"]) == (32, 24, 128)
     assert G.scaled_env(run, 8) == G.normalise_env(run.env)
     kept = G.scaled_env(run, 64, "keep")
     assert (kept["size"], kept["max_steps"], kept["num_agents"]) == (12, 64, 64)
-    wh = C.Run.load(make_run("ucmar", "warehouse", 0, {"success_rate": [1.0]}))  # medium
+    wh = Run.load(make_run("ucmar", "warehouse", 0, {"success_rate": [1.0]}))  # medium
     env = G.scaled_env(wh, 32)  # f = 2: shelf rows 3 -> 6, cols 3 -> 6, margin 2 -> 4
     assert env["size"] is None and env["max_steps"] == 128
     assert {k: env["map_options"][k] for k in ("num_shelf_rows", "num_shelf_cols",
@@ -61,7 +61,7 @@ def ood_runs(make_run):
     for m, base in (("ucmar", 0.8), ("none", 0.4)):
         for s in range(2):
             d = make_run(m, "warehouse", s, {"success_rate": [0.5, 0.5]})
-            run = C.Run.load(d)
+            run = Run.load(d)
             eps = {"success_rate": [base + 0.1 * s, base - 0.1 * s + 0.05, base],
                    "episode_success": [1.0, 0.0, 1.0], "sum_of_costs": [100.0, 120.0, 90.0],
                    "makespan": [30.0, 20.0, 25.0], "collisions": [3.0, 1.0, 2.0]}
@@ -90,7 +90,7 @@ def test_ood_table_and_radar_from_cached_evaluations(ood_runs, make_run, tmp_pat
     assert r["low"] == pytest.approx(max(0.0, np.mean(per_seed) - half))
     assert r["n_seeds"] == 2
     assert rows["ucmar", "collisions"]["radar_score"] == 1.0  # 2 < 9 collisions: outer
-    assert rows["none", "collisions"]["radar_score"] == pytest.approx(C.RADAR_FLOOR)
+    assert rows["none", "collisions"]["radar_score"] == pytest.approx(RADAR_FLOOR)
     md = (out / "generalization.md").read_text()
     assert "trained on warehouse, evaluated on mazes" in md
     # no cached evaluation on random and evaluate=false: skipped with a note

@@ -8,7 +8,7 @@ import pytest
 import scipy.stats
 
 from ucmar.analysis import prior_methods, strategies
-from ucmar.analysis.common import RADAR_FLOOR, RADAR_METRICS
+from ucmar.analysis.radar import RADAR_FLOOR, RADAR_METRICS
 
 # per method: a base level and how good it is (0 worst .. 1 best) on every metric
 QUALITY = {"none": 0.0, "always": 0.5, "random@0.5": 0.25, "random@0.25": 0.1, "ucmar": 1.0}

@@ -1,14 +1,27 @@
 """Hydra configs: every preset composes, strategies resolve, bad values stop the run."""
 
+import subprocess
+import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
+import yaml
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 import ucmar.run  # noqa: F401  (registers the base_config schema)
-from ucmar.config import ConfigError, to_dataclass, validate
-from ucmar.strategies import STRATEGIES
+from ucmar.config import (
+    CommConfig,
+    ConfigError,
+    ExperimentConfig,
+    ModelConfig,
+    comm_preset,
+    env_preset,
+    to_dataclass,
+    validate,
+)
+from ucmar.strategies import STRATEGIES, build_policy
 
 CONF = Path(ucmar.run.__file__).parent / "conf"
 
@@ -39,10 +52,76 @@ def test_every_comm_config_names_a_registered_strategy():
         assert to_dataclass(compose_cfg([f"comm={name}", "run_dir=."])).comm.name == name
 
 
-@pytest.mark.parametrize("sweep", ["strategies", "random_rates", "prior_methods"])
-def test_sweeps_compose(sweep):
+@pytest.mark.parametrize("sweep, grid", [
+    # the figures each sweep feeds (docs/reproduce.md): 4 strategies x 3 families x 3 seeds
+    ("strategies", {"comm": "none,always,random,ucmar", "env": "random,mazes,warehouse",
+                    "seed": "0,1,2"}),
+    ("random_rates", {"comm": "random", "comm.gate_p": "0.25,0.5,0.75",
+                      "env": "random,mazes,warehouse", "seed": "0,1,2"}),
+    ("prior_methods", {"comm": "ucmar,ic3net,tarmac,none", "env": "random,mazes,warehouse",
+                       "seed": "0,1,2"}),
+])
+def test_sweeps_compose_to_their_grid_of_valid_jobs(sweep, grid):
     cfg = compose_cfg([f"+sweep={sweep}", "run_dir=."], return_hydra_config=True)
-    assert "comm" in cfg.hydra.sweeper.params
+    params = {k: str(v) for k, v in cfg.hydra.sweeper.params.items()}
+    assert params == grid
+    # every job of the grid composes and validates (one job per value of each axis)
+    for key, values in grid.items():
+        for value in values.split(","):
+            job = to_dataclass(compose_cfg([f"{key}={value}", "run_dir=."]))
+            validate(job)
+            if key == "comm":
+                assert job.comm == comm_preset(value)
+            elif key == "env":
+                assert job.env == env_preset(value)
+            elif key == "comm.gate_p":
+                assert job.comm.gate_p == float(value)
+
+
+def test_experiment_config_defaults_are_the_composed_default_config():
+    """``ExperimentConfig()`` is what ``python -m ucmar.run`` runs without overrides."""
+    composed = to_dataclass(compose_cfg(["run_dir=."]))
+    assert asdict(composed) == asdict(ExperimentConfig(run_dir="."))
+    # the drifted defaults of before, pinned: 12x12 maps, shaping 0.1, 16 conv channels
+    assert (composed.env.size, composed.env.reward.shaping, composed.model.conv_channels) == (
+        12, 0.1, 16)
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (CONF / "comm").glob("*.yaml")))
+def test_comm_preset_is_what_hydra_composes(name):
+    assert to_dataclass(compose_cfg([f"comm={name}", "run_dir=."])).comm == comm_preset(name)
+    # the preset's file is merged onto the defaults: what it writes wins, the rest is default
+    written = yaml.safe_load((CONF / "comm" / f"{name}.yaml").read_text())
+    preset = asdict(comm_preset(name))
+    for key, value in written.items():
+        assert preset[key] == ({**asdict(CommConfig())[key], **value} if isinstance(value, dict)
+                               else value), key
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (CONF / "env").glob("*.yaml")))
+def test_env_preset_is_what_hydra_composes(name):
+    assert to_dataclass(compose_cfg([f"env={name}", "run_dir=."])).env == env_preset(name)
+    assert env_preset(name).family == name
+
+
+def test_unknown_preset_names_the_presets():
+    with pytest.raises(ConfigError, match=r"comm='bogus' has no preset; expected one of "
+                                          r"\['always', 'ic3net'"):
+        comm_preset("bogus")
+
+
+def test_unknown_strategy_is_refused_where_policies_are_built():
+    with pytest.raises(ConfigError, match=r"comm.name='ucmr' is not a registered strategy; "
+                                          r"expected one of \['always'"):
+        build_policy(CommConfig(name="ucmr"), ModelConfig(), 11)
+
+
+def test_validation_imports_neither_torch_nor_the_registry():
+    code = ("import sys; from ucmar.config import ExperimentConfig, validate; "
+            "validate(ExperimentConfig()); "
+            "print(sorted(m for m in ('torch', 'ucmar.strategies') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
 
 
 @pytest.mark.parametrize("launcher, target", [
@@ -63,7 +142,6 @@ def test_launchers_compose(launcher, target):
     ("comm.gate_p=-0.1", "comm.gate_p=-0.1"),
     ("algo.total_frames=0", "algo.total_frames=0"),
     ("env.family=forest", "'forest'.*one of \\['file', 'mazes', 'random', 'warehouse'\\]"),
-    ("comm.name=ucmr", "'ucmr'.*one of"),
     ("env.collision_system=bounce", "bounce.*priority"),
     ("logger.backend=mlflow", "mlflow.*csv"),
 ])
@@ -78,14 +156,3 @@ def test_unknown_key_is_refused():
         to_dataclass({"comm": {"selector": {"radious": 3}}})
 
 
-def test_group_files_mirror_the_dataclass_defaults():
-    """conf/algo/mappo.yaml, conf/model/default.yaml, conf/logger/csv.yaml and the eval block
-    restate the schema's defaults: a default lives in one place, stated twice."""
-    from dataclasses import asdict
-
-    from ucmar.config import ExperimentConfig
-
-    composed = to_dataclass(compose_cfg(["run_dir=."]))
-    schema = ExperimentConfig()
-    for section in ("algo", "model", "logger", "eval"):
-        assert asdict(getattr(composed, section)) == asdict(getattr(schema, section)), section

@@ -190,7 +190,7 @@ def test_gae_stops_at_each_agents_own_termination():
 
 def _gate_grad(cfg, beta_g):
     torch.manual_seed(0)
-    from ucmar.evaluation import make_env_from_config
+    from ucmar.envs.factory import make_env_from_config
 
     env = make_env_from_config(cfg.env, num_envs=2, seed=0, split="train")
     policy = build_policy(cfg.comm, cfg.model, env.core.observation_side)
@@ -221,7 +221,7 @@ def test_recurrent_core_trains_end_to_end(tiny):  # its resets: tests/modules/te
 
 def test_gae_reuses_the_next_steps_value_only_inside_an_episode(tiny):
     """V(next) from one pass over the batch must equal a separate pass over ("next")."""
-    from ucmar.evaluation import make_env_from_config
+    from ucmar.envs.factory import make_env_from_config
 
     cfg = tiny()
     torch.manual_seed(0)

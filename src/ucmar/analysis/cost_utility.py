@@ -28,8 +28,20 @@ from pathlib import Path
 
 import numpy as np
 
-from ucmar.analysis import common as C
+from ucmar.analysis.aggregate import aggregate_rows, finite
+from ucmar.analysis.cli import command_line, csv_list, make_parser, parse_args
+from ucmar.analysis.methods import method_label, order_methods, parse_method, style
 from ucmar.analysis.plots import plt, save_figure
+from ucmar.analysis.report import (
+    AGGREGATION_NOTE,
+    fmt_agg,
+    md_table,
+    metric_label,
+    seeds_episodes_caption,
+    write_csv,
+    write_markdown,
+)
+from ucmar.analysis.runs import find_runs, group_runs, order_families
 
 NAME = "cost_utility"
 COSTS = (("gate_rate", "gate rate (CommCost, Eq. 44)"),
@@ -40,8 +52,8 @@ def _messages_measured(run) -> bool:
     rows = run.eval_rows()
     msgs = [r.get("messages_per_agent_step") for r in rows]
     gates = [r.get("gate_rate") for r in rows]
-    opened = any(C.finite(g) and g > 0 for g in gates)
-    return not (opened and all((not C.finite(m)) or m == 0 for m in msgs))
+    opened = any(finite(g) and g > 0 for g in gates)
+    return not (opened and all((not finite(m)) or m == 0 for m in msgs))
 
 
 def collect(runs, methods=None, families=None, y="episode_success", num_agents=None):
@@ -49,16 +61,16 @@ def collect(runs, methods=None, families=None, y="episode_success", num_agents=N
     notes = []
     if num_agents is not None:
         runs = [r for r in runs if r.num_agents == num_agents]
-    by_family = C.group_runs(runs, lambda r: r.family)
-    fams = families or C.order_families(by_family)
+    by_family = group_runs(runs, lambda r: r.family)
+    fams = families or order_families(by_family)
     data = {}
     for fam in fams:
         if fam not in by_family:
             notes.append(f"family {fam!r}: no runs found, skipped")
             continue
-        by_method = C.group_runs(by_family[fam], lambda r: r.method)
-        wanted = [C.parse_method(m) for m in methods] if methods else \
-            C.order_methods(by_method)
+        by_method = group_runs(by_family[fam], lambda r: r.method)
+        wanted = [parse_method(m) for m in methods] if methods else \
+            order_methods(by_method)
         data[fam] = {}
         for m in wanted:
             if m not in by_method:
@@ -80,7 +92,7 @@ def collect(runs, methods=None, families=None, y="episode_success", num_agents=N
                                        episode=r.get("episode"), **{
                                            k: r.get(k, math.nan)
                                            for k in (y, "gate_rate", "messages_per_agent_step")}))
-            aggs = C.aggregate_rows(rows_by_seed, [y, "gate_rate", "messages_per_agent_step"])
+            aggs = aggregate_rows(rows_by_seed, [y, "gate_rate", "messages_per_agent_step"])
             if not aggs[y].n_seeds:
                 notes.append(f"family {fam!r}: method {m!r} has no held-out episodes, left out")
                 continue
@@ -98,18 +110,18 @@ def plot(data, out_png: Path, y: str, jitter: float, title: str) -> Path:
     fams = list(data)
     fig, axes = plt.subplots(len(fams), 2, figsize=(10.5, 3.8 * len(fams)), squeeze=False)
     rng = np.random.default_rng(0)
-    ylabel = C.metric_label(y)
+    ylabel = metric_label(y)
     for i, fam in enumerate(fams):
-        caption = C.seeds_episodes_caption(d["aggs"][y] for d in data[fam].values())
+        caption = seeds_episodes_caption(d["aggs"][y] for d in data[fam].values())
         for j, (cost, cost_label) in enumerate(COSTS):
             ax = axes[i, j]
             xs_all = [p[cost] for d in data[fam].values() for p in d["points"]
-                      if C.finite(p[cost])]
+                      if finite(p[cost])]
             span = (max(xs_all) - min(xs_all)) if xs_all else 1.0
             for m, d in data[fam].items():
-                st = C.style(m)
-                pts = [(p[cost], p[y]) for p in d["points"] if C.finite(p[cost])
-                       and C.finite(p[y])]
+                st = style(m)
+                pts = [(p[cost], p[y]) for p in d["points"] if finite(p[cost])
+                       and finite(p[y])]
                 if not pts:
                     continue
                 px, py = np.array(pts, dtype=float).T
@@ -123,7 +135,7 @@ def plot(data, out_png: Path, y: str, jitter: float, title: str) -> Path:
                                 xerr=[[ax_.mean - ax_.low], [ax_.high - ax_.mean]],
                                 yerr=[[ay.mean - ay.low], [ay.high - ay.mean]],
                                 fmt=st["marker"], ms=11, color=st["color"], mec="black",
-                                capsize=3, label=f"{C.method_label(m)} (n={ay.n_seeds})")
+                                capsize=3, label=f"{method_label(m)} (n={ay.n_seeds})")
             ax.set_xlabel(cost_label)
             ax.set_ylabel(f"{ylabel} (per episode, jittered)")
             ax.set_title(f"{fam}: {ylabel} vs {cost_label}\n({caption})", fontsize=9)
@@ -143,56 +155,56 @@ def plot(data, out_png: Path, y: str, jitter: float, title: str) -> Path:
 
 
 def main(argv=None):
-    p = C.make_parser(NAME, __doc__)
-    p.add_argument("--methods", type=C.csv_list, default=None, help="default: all found")
-    p.add_argument("--families", type=C.csv_list, default=None)
+    p = make_parser(NAME, __doc__)
+    p.add_argument("--methods", type=csv_list, default=None, help="default: all found")
+    p.add_argument("--families", type=csv_list, default=None)
     p.add_argument("--y", default="episode_success", choices=("episode_success", "success_rate"))
     p.add_argument("--jitter", type=float, default=0.04)
     p.add_argument("--num_agents", type=int, default=None)
-    args = C.parse_args(p, argv)
+    args = parse_args(p, argv)
     out = Path(args.out)
-    runs = C.find_runs(args.runs)
+    runs = find_runs(args.runs)
     data, notes = collect(runs, args.methods, args.families, args.y, args.num_agents)
     if not runs:
         notes.append(f"no run directories (folders holding results.json) under {args.runs}")
     rows, points, sections = [], [], []
     metrics = (args.y, "gate_rate", "messages_per_agent_step")
     for fam, methods in data.items():
-        caption = C.seeds_episodes_caption(d["aggs"][args.y] for d in methods.values())
+        caption = seeds_episodes_caption(d["aggs"][args.y] for d in methods.values())
         table_rows = []
         for m, d in methods.items():
             points.extend(d["points"])
             for k in metrics:
                 a = d["aggs"][k]
-                rows.append(dict(family=fam, method=m, label=C.method_label(m), metric=k,
+                rows.append(dict(family=fam, method=m, label=method_label(m), metric=k,
                                  mean=a.mean, low=a.low, high=a.high, n_seeds=a.n_seeds,
                                  episodes=a.episodes, episodes_per_seed=a.episodes_per_seed))
             a = d["aggs"]
-            table_rows.append([C.method_label(m), *(C.fmt_agg(a[k]) for k in metrics),
+            table_rows.append([method_label(m), *(fmt_agg(a[k]) for k in metrics),
                                a[args.y].n_seeds, a[args.y].episodes_per_seed])
-        sections.append(f"## {fam}\n\n{C.metric_label(args.y)} against communication cost on "
-                        f"{fam} ({caption}).\n\n" + C.md_table(
-                            ["method", C.metric_label(args.y) + " ↑", "gate rate (CommCost) ↓",
+        sections.append(f"## {fam}\n\n{metric_label(args.y)} against communication cost on "
+                        f"{fam} ({caption}).\n\n" + md_table(
+                            ["method", metric_label(args.y) + " ↑", "gate rate (CommCost) ↓",
                              "messages / agent-step ↓", "n", "ep/seed"], table_rows) + "\n")
     png = None
     if data:
         png = plot(data, out / f"{NAME}.png", args.y, args.jitter,
-                   f"Fig. 5: {C.metric_label(args.y)} vs communication cost; left: gate rate "
+                   f"Fig. 5: {metric_label(args.y)} vs communication cost; left: gate rate "
                    "(CommCost, Eq. 44), right: messages per agent-step; large markers: mean "
                    "over seeds with 95% intervals")
     else:
         notes.append("nothing to plot")
-    C.write_csv(out / f"{NAME}.csv", rows)
-    C.write_csv(out / f"{NAME}_points.csv", points)
+    write_csv(out / f"{NAME}.csv", rows)
+    write_csv(out / f"{NAME}_points.csv", points)
     intro = ("Fig. 5. Cost measures: **gate rate** = the paper's CommCost (Eq. 44), the "
              "fraction of active agent-steps with the hard gate open (at most 1); **messages "
              "per agent-step** = `sum g_i |N_i| / (N L)`, messages actually fused (above 1 for "
              "always-on communication). Small markers: held-out episodes of all seeds "
              f"(jittered by up to ±{args.jitter:g} vertically, 1% of the axis horizontally); "
              "large markers: the mean over seeds, bars: 95% intervals across seeds.\n\n"
-             + C.AGGREGATION_NOTE + (f"\n\n![{NAME}]({png.name})" if png else ""))
-    md = C.write_markdown(out / f"{NAME}.md", "Fig. 5: communication cost against utility",
-                          [intro, *sections], notes, C.command_line(NAME, argv))
+             + AGGREGATION_NOTE + (f"\n\n![{NAME}]({png.name})" if png else ""))
+    md = write_markdown(out / f"{NAME}.md", "Fig. 5: communication cost against utility",
+                          [intro, *sections], notes, command_line(NAME, argv))
     return dict(png=png, csv=out / f"{NAME}.csv", md=md, rows=rows, notes=notes)
 
 

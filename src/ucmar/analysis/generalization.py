@@ -34,21 +34,44 @@ Aggregation: per-seed means, then mean and 95% interval across seeds. Writes
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import json
 import math
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from matplotlib.ticker import ScalarFormatter
 
-from ucmar.analysis import common as C
+from ucmar.analysis.aggregate import aggregate_rows
+from ucmar.analysis.cli import boolean, command_line, csv_list, int_list, make_parser, parse_args
+from ucmar.analysis.methods import method_label, parse_method, style
 from ucmar.analysis.plots import plt, radar_figure, save_figure
+from ucmar.analysis.radar import RADAR_FLOOR, RADAR_METRICS, radar_axis_labels, radar_scores
+from ucmar.analysis.report import (
+    AGGREGATION_NOTE,
+    fmt_agg,
+    md_table,
+    metric_label,
+    seeds_episodes_caption,
+    write_csv,
+    write_markdown,
+)
+from ucmar.analysis.runs import (
+    EVAL_CSV,
+    EVAL_SUMMARY,
+    FAMILIES,
+    find_runs,
+    group_runs,
+    order_families,
+)
+from ucmar.config import env_preset, to_dataclass
+from ucmar.csv_rows import read_csv_rows
+from ucmar.metrics import METRICS, TASK_METRICS
 
 NAME = "generalization"
 DEFAULT_METHODS = ("none", "always", "random@0.5", "ucmar")
-SCALING_METRICS = ("success_rate", "episode_success", "sum_of_costs", "makespan",
-                   "collisions", "gate_rate", "messages_per_agent_step")
+SCALING_METRICS = (*TASK_METRICS, "gate_rate", "messages_per_agent_step")
 
 
 # --------------------------------------------------------------------------- envs
@@ -56,15 +79,12 @@ SCALING_METRICS = ("success_rate", "episode_success", "sum_of_costs", "makespan"
 
 def normalise_env(env: dict) -> dict:
     """``env`` with every :class:`~ucmar.config.EnvConfig` field (defaults filled in)."""
-    from ucmar.config import to_dataclass
-
     return asdict(to_dataclass({"env": copy.deepcopy(env)}).env)
 
 
 def ood_env(run, target: str) -> dict:
-    env = C.load_env_preset(target)
-    env["num_agents"] = run.num_agents
-    return normalise_env(env)
+    """The target family's preset (``conf/env/<target>.yaml``) with the run's agent count."""
+    return asdict(replace(env_preset(target), num_agents=run.num_agents))
 
 
 def scaled_env(run, num_agents: int, mode: str = "auto") -> dict:
@@ -104,14 +124,14 @@ def find_evaluation(run, env: dict, episodes: int, seed: int) -> Path | None:
     """An eval folder of ``run`` (written by ucmar.evaluate) with this env, episode count and
     eval seed (sampled actions), or None."""
     want = normalise_env(env)
-    for f in sorted((run.path / "eval").glob(f"*/{C.EVAL_SUMMARY}")):
+    for f in sorted((run.path / "eval").glob(f"*/{EVAL_SUMMARY}")):
         try:
             s = json.loads(f.read_text())
             same = (normalise_env(s["eval_env"]) == want and s.get("episodes") == episodes
                     and s.get("eval_seed") == seed and not s.get("greedy", False))
         except (OSError, ValueError, KeyError, TypeError):
             continue
-        if same and (f.parent / C.EVAL_CSV).is_file():
+        if same and (f.parent / EVAL_CSV).is_file():
             return f.parent
     return None
 
@@ -127,8 +147,8 @@ def evaluation_rows(run, env: dict, *, episodes: int, seed: int | None, evaluate
             return None, "no matching evaluation (evaluate=false)", ""
         if not run.checkpoint.is_file():
             return None, f"no checkpoint.pt in {run.path}", ""
-        from ucmar.config import ConfigError
-        from ucmar.evaluate import EVAL_SUMMARY, env_label, evaluate_checkpoint
+        from ucmar.config import ConfigError, env_label
+        from ucmar.evaluate import EVAL_SUMMARY, evaluate_checkpoint
         from ucmar.training.checkpoint import CheckpointError
 
         found = run.path / "eval" / env_label(env)
@@ -143,19 +163,44 @@ def evaluation_rows(run, env: dict, *, episodes: int, seed: int | None, evaluate
             return None, str(exc).splitlines()[0] + (
                 " " + " ".join(s.strip() for s in str(exc).splitlines()[1:])), ""
         source = "evaluated"
-    rows = [r for r in C.read_csv_rows(found / C.EVAL_CSV) if str(r.get("policy")) ==
+    rows = [r for r in read_csv_rows(found / EVAL_CSV) if str(r.get("policy")) ==
             run.strategy]
     return rows, None, source
+
+
+def evaluate_by_seed(runs, env_of, args, notes: list, counts: dict, *, where: str,
+                     what: str = "") -> tuple[dict, list[dict]]:
+    """Evaluate every run on ``env_of(run)`` (cached or computed, :func:`evaluation_rows`)
+    and pool the episode rows per training seed: ``({seed: [row, ...]}, [env per run
+    evaluated])``. A run whose env cannot be made or evaluated is skipped with a note
+    starting with ``where``; ``counts`` counts the cached and the evaluated runs."""
+    by_seed, envs = {}, []
+    for run in runs:
+        try:
+            env = env_of(run)
+        except (ValueError, KeyError) as exc:
+            notes.append(f"{where}: {exc}")
+            continue
+        got, why, source = evaluation_rows(run, env, episodes=args.episodes, seed=args.seed,
+                                           evaluate=args.evaluate, num_envs=args.num_envs)
+        if got is None:
+            notes.append(f"{where}: {what} seed {run.seed} skipped: {why}" if what
+                         else f"{where} seed {run.seed} skipped: {why}")
+            continue
+        counts[source] += 1
+        envs.append(env)
+        by_seed.setdefault(run.seed, []).extend(got)
+    return by_seed, envs
 
 
 # --------------------------------------------------------------------------- parts
 
 
 def ood(runs, args, notes):
-    methods = [C.parse_method(m) for m in args.methods]
+    methods = [parse_method(m) for m in args.methods]
     runs = [r for r in runs if r.method in methods]
-    by_train = C.group_runs(runs, lambda r: r.family)
-    trains = args.train_families or C.order_families(by_train)
+    by_train = group_runs(runs, lambda r: r.family)
+    trains = args.train_families or order_families(by_train)
     rows, panels, sections, counts = [], [], [], {"cached": 0, "evaluated": 0}
     for tf in trains:
         if tf not in by_train:
@@ -164,54 +209,41 @@ def ood(runs, args, notes):
         for target in args.targets:
             if target == tf:
                 continue
-            by_method = C.group_runs(by_train[tf], lambda r: r.method)
+            by_method = group_runs(by_train[tf], lambda r: r.method)
             aggs = {}
             for m in methods:
                 if m not in by_method:
                     notes.append(f"OOD {tf} -> {target}: method {m!r} has no runs, left out")
                     continue
-                by_seed = {}
-                for run in by_method[m]:
-                    try:
-                        env = ood_env(run, target)
-                    except ValueError as exc:
-                        notes.append(f"OOD {tf} -> {target}: {exc}")
-                        continue
-                    got, why, source = evaluation_rows(run, env, episodes=args.episodes,
-                                                       seed=args.seed, evaluate=args.evaluate,
-                                                       num_envs=args.num_envs)
-                    if got is None:
-                        notes.append(f"OOD {tf} -> {target}: {m} seed {run.seed} skipped: "
-                                     f"{why}")
-                        continue
-                    counts[source] += 1
-                    by_seed.setdefault(run.seed, []).extend(got)
+                by_seed, _ = evaluate_by_seed(
+                    by_method[m], functools.partial(ood_env, target=target), args, notes, counts,
+                    where=f"OOD {tf} -> {target}", what=m)
                 if by_seed:
-                    aggs[m] = C.aggregate_rows(by_seed, C.RADAR_METRICS)
+                    aggs[m] = aggregate_rows(by_seed, RADAR_METRICS)
             if not aggs:
                 notes.append(f"OOD {tf} -> {target}: nothing evaluated, skipped")
                 continue
-            metrics = C.RADAR_METRICS
+            metrics = RADAR_METRICS
             means = {m: {k: a[k].mean for k in metrics} for m, a in aggs.items()}
-            scores = C.radar_scores(means, metrics)
-            caption = C.seeds_episodes_caption(x for a in aggs.values() for x in a.values())
-            labels = {m: f"{C.method_label(m)} (n={aggs[m][metrics[0]].n_seeds})" for m in aggs}
+            scores = radar_scores(means, metrics)
+            caption = seeds_episodes_caption(x for a in aggs.values() for x in a.values())
+            labels = {m: f"{method_label(m)} (n={aggs[m][metrics[0]].n_seeds})" for m in aggs}
             panels.append(dict(
                 title=f"trained on {tf}, evaluated on {target} ({caption})",
-                axis_labels=C.radar_axis_labels(means, metrics),
+                axis_labels=radar_axis_labels(means, metrics),
                 series={labels[m]: [scores[m][k] for k in metrics] for m in aggs},
-                styles={labels[m]: C.style(m) for m in aggs}))
+                styles={labels[m]: style(m) for m in aggs}))
             for m, a in aggs.items():
                 for k in metrics:
                     rows.append(dict(train_family=tf, eval_family=target, method=m,
-                                     label=C.method_label(m), metric=k, mean=a[k].mean,
+                                     label=method_label(m), metric=k, mean=a[k].mean,
                                      low=a[k].low, high=a[k].high, n_seeds=a[k].n_seeds,
                                      episodes_per_seed=a[k].episodes_per_seed,
                                      radar_score=scores[m][k]))
-            table = C.md_table(
-                ["method", *(C.metric_label(k) + (" ↑" if C.METRICS[k].higher_is_better
+            table = md_table(
+                ["method", *(metric_label(k) + (" ↑" if METRICS[k].higher_is_better
                                                   else " ↓") for k in metrics), "n", "ep/seed"],
-                [[C.method_label(m), *(C.fmt_agg(a[k]) for k in metrics),
+                [[method_label(m), *(fmt_agg(a[k]) for k in metrics),
                   a[metrics[0]].n_seeds, a[metrics[0]].episodes_per_seed]
                  for m, a in aggs.items()])
             sections.append(f"### trained on {tf}, evaluated on {target}\n\n({caption})\n\n"
@@ -220,35 +252,22 @@ def ood(runs, args, notes):
 
 
 def scaling(runs, args, notes):
-    methods = [C.parse_method(m) for m in args.scaling_methods]
+    methods = [parse_method(m) for m in args.scaling_methods]
     chosen = [r for r in runs if r.method in methods and r.num_agents == args.train_agents]
     if not chosen:
         notes.append(f"scaling: no runs of {methods} trained with {args.train_agents} agents")
-    groups = C.group_runs(chosen, lambda r: (r.family, r.method))
+    groups = group_runs(chosen, lambda r: (r.family, r.method))
     rows, sections, curves, counts = [], [], {}, {"cached": 0, "evaluated": 0}
-    fam_order = C.order_families(f for f, _ in groups)
+    fam_order = order_families(f for f, _ in groups)
     for (fam, m) in sorted(groups, key=lambda k: (fam_order.index(k[0]), k[1])):
         table_rows = []
         for n in args.agents:
-            by_seed, envs = {}, []
-            for run in groups[fam, m]:
-                try:
-                    env = scaled_env(run, n, args.scale_env)
-                except (ValueError, KeyError) as exc:
-                    notes.append(f"scaling {fam} {m} N={n}: {exc}")
-                    continue
-                got, why, source = evaluation_rows(run, env, episodes=args.episodes,
-                                                   seed=args.seed, evaluate=args.evaluate,
-                                                   num_envs=args.num_envs)
-                if got is None:
-                    notes.append(f"scaling {fam} {m} N={n} seed {run.seed} skipped: {why}")
-                    continue
-                counts[source] += 1
-                envs.append(env)
-                by_seed.setdefault(run.seed, []).extend(got)
+            by_seed, envs = evaluate_by_seed(
+                groups[fam, m], functools.partial(scaled_env, num_agents=n, mode=args.scale_env), args, notes,
+                counts, where=f"scaling {fam} {m} N={n}")
             if not by_seed:
                 continue
-            a = C.aggregate_rows(by_seed, SCALING_METRICS)
+            a = aggregate_rows(by_seed, SCALING_METRICS)
             curves.setdefault((fam, m), []).append((n, a))
             env = envs[0]
             geometry = _geometry(env)
@@ -260,12 +279,12 @@ def scaling(runs, args, notes):
                                  episodes_per_seed=a[k].episodes_per_seed))
             table_rows.append([n, "no (trained)" if n == args.train_agents else "yes", geometry,
                                env["max_steps"],
-                               *(C.fmt_agg(a[k]) for k in ("success_rate", "episode_success",
+                               *(fmt_agg(a[k]) for k in ("success_rate", "episode_success",
                                                           "gate_rate")),
                                a["success_rate"].n_seeds, a["success_rate"].episodes_per_seed])
         if table_rows:
-            sections.append(f"### {fam}: {C.method_label(m)} trained with {args.train_agents} "
-                            "agents\n\n" + C.md_table(
+            sections.append(f"### {fam}: {method_label(m)} trained with {args.train_agents} "
+                            "agents\n\n" + md_table(
                                 ["agents", "zero-shot", "map", "max_steps", "SR ↑", "ES ↑",
                                  "gate rate", "n", "ep/seed"], table_rows) + "\n")
     return rows, sections, curves, counts
@@ -283,7 +302,7 @@ def _geometry(env: dict) -> str:
 
 
 def _plot_scaling(curves, out_png: Path, train_agents: int) -> Path:
-    fams = C.order_families({f for f, _ in curves})
+    fams = order_families({f for f, _ in curves})
     fig, axes = plt.subplots(1, len(fams), figsize=(max(4.8 * len(fams), 7.0), 4.2),
                              squeeze=False)
     for ax, fam in zip(axes[0], fams):
@@ -291,14 +310,14 @@ def _plot_scaling(curves, out_png: Path, train_agents: int) -> Path:
         for (f, m), pts in curves.items():
             if f != fam:
                 continue
-            st = C.style(m)
+            st = style(m)
             ns = [n for n, _ in pts]
             sr = [a["success_rate"] for _, a in pts]
             ax.errorbar(ns, [a.mean for a in sr],
                         yerr=[[a.mean - a.low for a in sr], [a.high - a.mean for a in sr]],
                         color=st["color"], ls=st["ls"], marker=st["marker"], capsize=3,
-                        label=f"{C.method_label(m)} (n={max(a.n_seeds for a in sr)})")
-            captions.append(C.seeds_episodes_caption(sr))
+                        label=f"{method_label(m)} (n={max(a.n_seeds for a in sr)})")
+            captions.append(seeds_episodes_caption(sr))
         ax.axvline(train_agents, color="gray", lw=0.8, ls=":")
         ax.set_xscale("log", base=2)
         ax.set_xticks(sorted({n for (f, _), pts in curves.items() if f == fam
@@ -317,23 +336,23 @@ def _plot_scaling(curves, out_png: Path, train_agents: int) -> Path:
 
 
 def main(argv=None):
-    p = C.make_parser(NAME, __doc__)
-    p.add_argument("--parts", type=C.csv_list, default=["ood", "scaling"])
-    p.add_argument("--methods", type=C.csv_list, default=list(DEFAULT_METHODS),
+    p = make_parser(NAME, __doc__)
+    p.add_argument("--parts", type=csv_list, default=["ood", "scaling"])
+    p.add_argument("--methods", type=csv_list, default=list(DEFAULT_METHODS),
                    help="methods of the OOD radar")
-    p.add_argument("--train_families", type=C.csv_list, default=None)
-    p.add_argument("--targets", type=C.csv_list, default=list(C.FAMILIES))
-    p.add_argument("--scaling_methods", type=C.csv_list, default=["ucmar"])
+    p.add_argument("--train_families", type=csv_list, default=None)
+    p.add_argument("--targets", type=csv_list, default=list(FAMILIES))
+    p.add_argument("--scaling_methods", type=csv_list, default=["ucmar"])
     p.add_argument("--train_agents", type=int, default=8)
-    p.add_argument("--agents", type=C.int_list, default=[8, 16, 32, 64])
+    p.add_argument("--agents", type=int_list, default=[8, 16, 32, 64])
     p.add_argument("--scale_env", default="auto", choices=("auto", "keep"))
     p.add_argument("--episodes", type=int, default=32)
     p.add_argument("--seed", type=int, default=None, help="eval seed (default: each run's)")
-    p.add_argument("--evaluate", type=C.boolean, default=True,
+    p.add_argument("--evaluate", type=boolean, default=True,
                    help="compute missing evaluations (false: read cached ones only)")
     p.add_argument("--num_envs", type=int, default=8)
     p.add_argument("--num_threads", type=int, default=None)
-    args = C.parse_args(p, argv)
+    args = parse_args(p, argv)
     unknown = sorted(set(args.parts) - {"ood", "scaling"})
     if unknown:
         p.error(f"parts: unknown {unknown}; expected some of ood, scaling")
@@ -342,7 +361,7 @@ def main(argv=None):
 
         torch.set_num_threads(args.num_threads)
     out = Path(args.out)
-    runs = C.find_runs(args.runs)
+    runs = find_runs(args.runs)
     notes = [] if runs else [f"no run directories (folders holding results.json) under "
                              f"{args.runs}"]
     sections, result = [], {"notes": notes, "md": out / f"{NAME}.md"}
@@ -350,10 +369,10 @@ def main(argv=None):
     intro = (f"Evaluations: {args.episodes} held-out episodes per run and setting "
              f"({seed_text}), decentralised (actor only, hard gate), via "
              "`ucmar.evaluate.evaluate_checkpoint`, cached in `<run>/eval/`.\n\n"
-             + C.AGGREGATION_NOTE)
+             + AGGREGATION_NOTE)
     if "ood" in args.parts:
         rows, panels, secs, counts = ood(runs, args, notes)
-        C.write_csv(out / f"{NAME}_ood.csv", rows)
+        write_csv(out / f"{NAME}_ood.csv", rows)
         png = None
         if panels:
             png = radar_figure(panels, out / f"{NAME}_ood.png",
@@ -361,7 +380,7 @@ def main(argv=None):
                                         "one, evaluated on another); larger = better on every "
                                         "axis (labels: worst -> best mean)",
                                caption="per-seed means, then mean over seeds; radar position "
-                                       f"= {C.RADAR_FLOOR} + {1 - C.RADAR_FLOOR:g} x (v - worst)"
+                                       f"= {RADAR_FLOOR} + {1 - RADAR_FLOOR:g} x (v - worst)"
                                        " / (best - worst) among the methods shown")
         sections.append("## Fig. 7: out-of-distribution map families\n\n"
                         f"Targets: each family's preset (conf/env) with the trained agent "
@@ -372,7 +391,7 @@ def main(argv=None):
         result.update(ood_rows=rows, ood_png=png, ood_csv=out / f"{NAME}_ood.csv")
     if "scaling" in args.parts:
         rows, secs, curves, counts = scaling(runs, args, notes)
-        C.write_csv(out / f"{NAME}_scaling.csv", rows)
+        write_csv(out / f"{NAME}_scaling.csv", rows)
         png = _plot_scaling(curves, out / f"{NAME}_scaling.png", args.train_agents) \
             if curves else None
         how = ("map side (or warehouse shelf rows, columns and side margin) and max_steps "
@@ -386,8 +405,8 @@ def main(argv=None):
                         + "\n\n" + "\n".join(secs))
         result.update(scaling_rows=rows, scaling_png=png,
                       scaling_csv=out / f"{NAME}_scaling.csv")
-    C.write_markdown(out / f"{NAME}.md", "Fig. 7 and Table 1: generalization",
-                     [intro, *sections], notes, C.command_line(NAME, argv))
+    write_markdown(out / f"{NAME}.md", "Fig. 7 and Table 1: generalization",
+                     [intro, *sections], notes, command_line(NAME, argv))
     return result
 
 

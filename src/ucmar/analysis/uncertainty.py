@@ -26,8 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ucmar.analysis import common as C
+from ucmar.analysis.aggregate import Agg, aggregate_seed_values, finite
+from ucmar.analysis.cli import command_line, csv_list, make_parser, parse_args
+from ucmar.analysis.methods import method_label, order_methods, parse_method, style
 from ucmar.analysis.plots import plt, save_figure
+from ucmar.analysis.report import fmt, fmt_agg, md_table, write_csv, write_markdown
+from ucmar.analysis.runs import find_runs, group_runs, order_families
 from ucmar.metrics import mean_and_interval
 
 NAME = "uncertainty"
@@ -42,15 +46,15 @@ def seed_curves(runs, column: str, x: str = "frames", smooth: int = 1) -> dict[i
     same seed averaged at each x), after a trailing moving average over ``smooth`` rows."""
     per_seed: dict[int, dict[float, list[float]]] = {}
     for run in runs:
-        rows = [r for r in run.training_rows() if C.finite(r.get(x))]
+        rows = [r for r in run.training_rows() if finite(r.get(x))]
         ys = [r.get(column) for r in rows]
-        ys = [y if C.finite(y) else math.nan for y in ys]
-        if not any(C.finite(y) for y in ys):
+        ys = [y if finite(y) else math.nan for y in ys]
+        if not any(finite(y) for y in ys):
             continue
         ys = _smooth(ys, smooth)
         bucket = per_seed.setdefault(run.seed, {})
         for r, y in zip(rows, ys):
-            if C.finite(y):
+            if finite(y):
                 bucket.setdefault(float(r[x]), []).append(y)
     return {s: {k: sum(v) / len(v) for k, v in sorted(c.items())} for s, c in per_seed.items()}
 
@@ -60,7 +64,7 @@ def _smooth(ys: list[float], w: int) -> list[float]:
         return ys
     out = []
     for i in range(len(ys)):
-        window = [y for y in ys[max(0, i - w + 1): i + 1] if C.finite(y)]
+        window = [y for y in ys[max(0, i - w + 1): i + 1] if finite(y)]
         out.append(sum(window) / len(window) if window else math.nan)
     return out
 
@@ -89,20 +93,20 @@ def final_values(curves: dict[int, dict], fraction: float = FINAL_FRACTION) -> d
 
 
 def main(argv=None):
-    p = C.make_parser(NAME, __doc__)
-    p.add_argument("--methods", type=C.csv_list, default=None,
+    p = make_parser(NAME, __doc__)
+    p.add_argument("--methods", type=csv_list, default=None,
                    help="default: every method whose runs log the column")
-    p.add_argument("--families", type=C.csv_list, default=None)
+    p.add_argument("--families", type=csv_list, default=None)
     p.add_argument("--smooth", type=int, default=1)
     p.add_argument("--x", default="frames", choices=("frames", "agent_steps"))
-    args = C.parse_args(p, argv)
+    args = parse_args(p, argv)
     out = Path(args.out)
-    runs = C.find_runs(args.runs)
+    runs = find_runs(args.runs)
     notes = [] if runs else [f"no run directories (folders holding results.json) under "
                              f"{args.runs}"]
     runs = [r for r in runs if r.training_rows()] if runs else []
-    by_family = C.group_runs(runs, lambda r: r.family)
-    fams = [f for f in (args.families or C.order_families(by_family))]
+    by_family = group_runs(runs, lambda r: r.family)
+    fams = [f for f in (args.families or order_families(by_family))]
     for f in fams:
         if f not in by_family:
             notes.append(f"family {f!r}: no runs with metrics.csv, skipped")
@@ -110,9 +114,9 @@ def main(argv=None):
 
     curve_rows, final_rows, data = [], [], {}
     for fam in fams:
-        by_method = C.group_runs(by_family[fam], lambda r: r.method)
-        wanted = [C.parse_method(m) for m in args.methods] if args.methods else \
-            C.order_methods(by_method)
+        by_method = group_runs(by_family[fam], lambda r: r.method)
+        wanted = [parse_method(m) for m in args.methods] if args.methods else \
+            order_methods(by_method)
         for m in wanted:
             if m not in by_method:
                 notes.append(f"family {fam!r}: method {m!r} has no runs, left out")
@@ -128,8 +132,8 @@ def main(argv=None):
                 for a in agg:
                     curve_rows.append(dict(family=fam, method=m, quantity=col, x_name=args.x,
                                            **a))
-                fin = C.aggregate_seed_values(final_values(curves), col)
-                peak = max((a for a in agg if C.finite(a["mean"])), key=lambda a: a["mean"],
+                fin = aggregate_seed_values(final_values(curves), col)
+                peak = max((a for a in agg if finite(a["mean"])), key=lambda a: a["mean"],
                            default=None)
                 final_rows.append(dict(
                     family=fam, method=m, quantity=col, final_mean=fin.mean, final_low=fin.low,
@@ -140,19 +144,19 @@ def main(argv=None):
     png = _plot(data, fams, out / f"{NAME}.png", args) if data else None
     if png is None:
         notes.append("nothing to plot")
-    C.write_csv(out / f"{NAME}.csv", curve_rows)
-    C.write_csv(out / f"{NAME}_final.csv", final_rows)
+    write_csv(out / f"{NAME}.csv", curve_rows)
+    write_csv(out / f"{NAME}_final.csv", final_rows)
     sections = []
     for fam in fams:
         rows = [r for r in final_rows if r["family"] == fam]
         if not rows:
             continue
-        table = C.md_table(
+        table = md_table(
             ["method", "quantity", "end of training: mean [95% CI]", "n",
              "peak of the mean curve", f"at {args.x}", f"last {args.x}"],
-            [[C.method_label(r["method"]), r["quantity"],
-              C.fmt_agg(C.Agg(r["final_mean"], r["final_low"], r["final_high"], r["n_seeds"],
-                              0)), r["n_seeds"], C.fmt(r["peak"], 4), f"{r['peak_at']:.0f}",
+            [[method_label(r["method"]), r["quantity"],
+              fmt_agg(Agg(r["final_mean"], r["final_low"], r["final_high"], r["n_seeds"],
+                              0)), r["n_seeds"], fmt(r["peak"], 4), f"{r['peak_at']:.0f}",
               f"{r['last_x']:.0f}"] for r in rows])
         sections.append(f"## {fam}\n\n{table}\n")
     intro = ("Fig. 3. Curves: mean over seeds at each logged "
@@ -162,8 +166,8 @@ def main(argv=None):
              "iterations; then the mean over seeds and a two-sided 95% Student-t interval "
              "across seeds (`ucmar.metrics.mean_and_interval`); `n` = seeds. The peak is that "
              "of the seed-mean curve." + (f"\n\n![{NAME}]({png.name})" if png else ""))
-    md = C.write_markdown(out / f"{NAME}.md", "Fig. 3: uncertainty behaviour during training",
-                          [intro, *sections], notes, C.command_line(NAME, argv))
+    md = write_markdown(out / f"{NAME}.md", "Fig. 3: uncertainty behaviour during training",
+                          [intro, *sections], notes, command_line(NAME, argv))
     return dict(png=png, csv=out / f"{NAME}.csv", final_csv=out / f"{NAME}_final.csv", md=md,
                 rows=final_rows, curves=curve_rows, notes=notes)
 
@@ -180,10 +184,10 @@ def _plot(data, fams, out_png: Path, args) -> Path:
         for i, (col, label) in enumerate(QUANTITIES):
             ax = axes[i, j]
             for m, agg in data[fam].get(col, {}).items():
-                st = C.style(m)
+                st = style(m)
                 x = np.array([a["x"] for a in agg])
                 ax.plot(x, [a["mean"] for a in agg], color=st["color"], ls=st["ls"], lw=1.6,
-                        label=f"{C.method_label(m)} (n={max(a['n_seeds'] for a in agg)})")
+                        label=f"{method_label(m)} (n={max(a['n_seeds'] for a in agg)})")
                 ax.fill_between(x, [a["min"] for a in agg], [a["max"] for a in agg],
                                 color=st["color"], alpha=0.18, lw=0)
             if not data[fam].get(col):

@@ -1,4 +1,6 @@
-# ucmar's root config. Every group's schema is a dataclass in ucmar/config.py;
+# ucmar's root config. Every group's schema is a dataclass in ucmar/config.py, and the
+# dataclasses hold every default: the group files below write only what a preset changes
+# (ExperimentConfig() is what this file composes to without overrides).
 # docs/configuration.md lists every key. Default: ucmar on an 8-agent 12x12 Random map,
 # a few minutes on 2 CPU cores.
 defaults:
@@ -10,11 +12,6 @@ defaults:
   - logger: csv
   - _self_
 
-seed: 0
-device: cpu
-resume: false
-checkpoint_every: 10
-num_threads: null
 run_dir: ${hydra:runtime.output_dir}
 
 hydra:
@@ -27,9 +24,3 @@ hydra:
   job:
     chdir: false
 
-eval:
-  episodes: 32
-  num_envs: 8
-  seed: 0
-  references: true
-  greedy: false

@@ -31,7 +31,7 @@ that made it.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import numpy as np
 import torch
@@ -44,31 +44,13 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ucmar import keys
+from ucmar.config import COLLISION_SYSTEMS, ON_TARGET, RewardConfig
 from ucmar.envs.maps import MAP_FAMILIES, MapInstance, bfs_distances, generate
 
 MOVES = np.array(GridConfig().MOVES, dtype=np.int64)  # (5, 2): wait, up, down, left, right
-ON_TARGET = ("finish", "nothing")
-COLLISION_SYSTEMS = ("priority", "block_both", "soft")
 SPLITS = ("train", "eval")
 _SPLIT_OFFSET = {"train": 0, "eval": 2**31}
 _UNREACHABLE = 10**6
-
-
-@dataclass(frozen=True)
-class RewardConfig:
-    """The per-agent reward ``r_i = goal * (on_goal_i(t) - on_goal_i(t-1))
-    + shaping * (dist_i(t-1) - dist_i(t)) - step_cost`` for an agent active at ``t-1``.
-
-    ``goal`` is POGEMA's goal reward (1 on arrival; under ``on_target="nothing"`` an agent
-    that steps off its goal loses it again). ``shaping`` adds potential-based shaping on
-    the shortest-path distance to the goal (it leaves the optimal policy unchanged).
-    ``team=True`` gives every agent the mean of the individual rewards.
-    """
-
-    goal: float = 1.0
-    step_cost: float = 0.0
-    shaping: float = 0.0
-    team: bool = False
 
 
 def episode_seed(seed: int, split: str, slot: int, episode: int) -> int:
@@ -101,32 +83,32 @@ class PogemaBatch:
         elif isinstance(reward, dict):
             reward = RewardConfig(**reward)
         self.reward_config = reward
-        self.num_envs = nb = int(num_envs)
-        self.seed, self._episode = int(seed), np.zeros(nb, dtype=np.int64)
-        self._pogema: list[Pogema | None] = [None] * nb
-        self._instances: list[MapInstance | None] = [None] * nb
+        self.num_envs = num_envs = int(num_envs)
+        self.seed, self._episode = int(seed), np.zeros(num_envs, dtype=np.int64)
+        self._pogema: list[Pogema | None] = [None] * num_envs
+        self._instances: list[MapInstance | None] = [None] * num_envs
         # generate one instance now, so that a bad map option fails here, before any work
         probe = generate(family, self.num_agents, seed=episode_seed(self.seed, split, 0, 0),
                          size=size, **self.map_options)
         self._shape = probe.obstacles.shape
         n, r = self.num_agents, self.obs_radius
-        hp, wp = (np.array(self._shape) + 2 * r).tolist()
-        self._obst = np.zeros((nb, hp, wp), dtype=np.float32)
-        self._occ = np.zeros((nb, hp, wp), dtype=np.float32)
-        self._pos = np.zeros((nb, n, 2), dtype=np.int64)
-        self._goal = np.zeros((nb, n, 2), dtype=np.int64)
-        self._active = np.zeros((nb, n), dtype=bool)
-        self._on_goal = np.zeros((nb, n), dtype=bool)
-        self._arrived = np.zeros((nb, n), dtype=bool)
-        self._arrival = np.zeros((nb, n), dtype=np.int64)
-        self._coll = np.zeros((nb, n), dtype=np.int64)
-        self._bumps = np.zeros((nb, n), dtype=np.int64)
-        self._steps = np.zeros(nb, dtype=np.int64)
-        self._dist = np.zeros((nb, n, hp, wp), dtype=np.int64) if reward.shaping else None
+        padded_h, padded_w = (np.array(self._shape) + 2 * r).tolist()
+        self._obst = np.zeros((num_envs, padded_h, padded_w), dtype=np.float32)
+        self._occupancy = np.zeros((num_envs, padded_h, padded_w), dtype=np.float32)
+        self._pos = np.zeros((num_envs, n, 2), dtype=np.int64)
+        self._goal = np.zeros((num_envs, n, 2), dtype=np.int64)
+        self._active = np.zeros((num_envs, n), dtype=bool)
+        self._on_goal = np.zeros((num_envs, n), dtype=bool)
+        self._arrived = np.zeros((num_envs, n), dtype=bool)
+        self._arrival = np.zeros((num_envs, n), dtype=np.int64)
+        self._collisions = np.zeros((num_envs, n), dtype=np.int64)
+        self._bumps = np.zeros((num_envs, n), dtype=np.int64)
+        self._steps = np.zeros(num_envs, dtype=np.int64)
+        self._dist = np.zeros((num_envs, n, padded_h, padded_w), dtype=np.int64) if reward.shaping else None
         # (B, H', W', S, S) windows over the padded grids: views, updated in place
         s = self.observation_side
         self._obst_windows = sliding_window_view(self._obst, (s, s), axis=(1, 2))
-        self._occ_windows = sliding_window_view(self._occ, (s, s), axis=(1, 2))
+        self._occupancy_windows = sliding_window_view(self._occupancy, (s, s), axis=(1, 2))
 
     @property
     def observation_side(self) -> int:
@@ -172,7 +154,7 @@ class PogemaBatch:
         self._obst[b] = grid.obstacles
         self._pos[b] = np.asarray(grid.positions_xy, dtype=np.int64)
         self._goal[b] = np.asarray(grid.finishes_xy, dtype=np.int64)
-        for stat in (self._on_goal, self._arrived, self._arrival, self._coll, self._bumps):
+        for stat in (self._on_goal, self._arrived, self._arrival, self._collisions, self._bumps):
             stat[b] = 0
         self._active[b] = True
         self._steps[b] = 0
@@ -182,9 +164,9 @@ class PogemaBatch:
 
     def _refresh_occupancy(self):
         """The agents channel: 1 where an active agent stands."""
-        self._occ[:] = 0.0
+        self._occupancy[:] = 0.0
         b, i = np.nonzero(self._active)
-        self._occ[b, self._pos[b, i, 0], self._pos[b, i, 1]] = 1.0
+        self._occupancy[b, self._pos[b, i, 0], self._pos[b, i, 1]] = 1.0
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray) -> dict[str, np.ndarray]:
@@ -204,7 +186,7 @@ class PogemaBatch:
         wall = self._obst[bidx, target[..., 0], target[..., 1]] > 0
         moved = (self._pos != pos_before).any(-1)
         self._bumps += attempted & wall
-        self._coll += attempted & ~wall & ~moved
+        self._collisions += attempted & ~wall & ~moved
 
         self._steps += 1
         on_goal = (self._pos == self._goal).all(-1) & active_before
@@ -229,7 +211,7 @@ class PogemaBatch:
             # following move (agent j frees the cell that agent i < j just entered), so a
             # later move could enter i's cell. Rebuild that grid from the positions.
             for b, core in enumerate(self._pogema):
-                core.grid.positions[:] = self._occ[b]
+                core.grid.positions[:] = self._occupancy[b]
         team_trunc = (self._steps >= self.max_steps) & ~team_term
         out = self.state()
         out.update(reward=reward, agent_terminated=agent_term,
@@ -259,7 +241,7 @@ class PogemaBatch:
         x, y = self._pos[..., 0] - r, self._pos[..., 1] - r  # window corners, padded grid
         obs = np.zeros((self.num_envs, self.num_agents, 3, s, s), dtype=np.float32)
         obs[:, :, 0] = self._obst_windows[b, x, y]
-        obs[:, :, 1] = self._occ_windows[b, x, y]
+        obs[:, :, 1] = self._occupancy_windows[b, x, y]
         d = np.clip(self._pos - self._goal, -r, r)  # goal clipped onto the view border
         obs[b, np.arange(self.num_agents)[None, :], 2, r - d[..., 0], r - d[..., 1]] = 1.0
         return obs
@@ -270,17 +252,13 @@ class PogemaBatch:
         return dict(
             observation=self.observation(), position=self._pos - r, goal=self._goal - r,
             active=self._active.copy(), arrived=self._arrived.copy(),
-            arrival_step=self._arrival.copy(), collisions=self._coll.copy(),
+            arrival_step=self._arrival.copy(), collisions=self._collisions.copy(),
             obstacle_bumps=self._bumps.copy(), step_count=self._steps.copy(),
         )
 
     def instance(self, slot: int = 0) -> MapInstance:
         """The map instance that slot ``slot`` is playing."""
         return self._instances[slot]
-
-    def pogema_core(self, slot: int = 0) -> Pogema:
-        """The POGEMA object behind slot ``slot`` (for reference policies such as A*)."""
-        return self._pogema[slot]
 
     def describe(self) -> dict:
         """The settings that define these instances (stored with checkpoints and results)."""
@@ -327,9 +305,9 @@ class PogemaEnv(EnvBase):
         self._make_specs()
 
     def _make_specs(self):
-        nb = tuple(self.batch_size)
+        batch_dims = tuple(self.batch_size)
         n, s = self.num_agents, self.core.observation_side
-        an = (*nb, n)
+        agent_dims = (*batch_dims, n)
 
         def flag(shape):
             return Categorical(2, shape=shape, dtype=torch.bool, device=self.device)
@@ -339,28 +317,28 @@ class PogemaEnv(EnvBase):
 
         self.observation_spec = Composite(
             agents=Composite(
-                observation=Bounded(0.0, 1.0, shape=(*an, 3, s, s), dtype=torch.float32,
+                observation=Bounded(0.0, 1.0, shape=(*agent_dims, 3, s, s), dtype=torch.float32,
                                     device=self.device),
-                position=count((*an, 2)), goal=count((*an, 2)), active=flag(an),
-                arrived=flag(an), arrival_step=count(an), collisions=count(an),
-                obstacle_bumps=count(an), shape=an,
+                position=count((*agent_dims, 2)), goal=count((*agent_dims, 2)), active=flag(agent_dims),
+                arrived=flag(agent_dims), arrival_step=count(agent_dims), collisions=count(agent_dims),
+                obstacle_bumps=count(agent_dims), shape=agent_dims,
             ),
-            step_count=count((*nb, 1)),
-            shape=nb,
+            step_count=count((*batch_dims, 1)),
+            shape=batch_dims,
         )
         self.action_spec = Composite(
-            agents=Composite(action=Categorical(5, shape=an, device=self.device), shape=an),
-            shape=nb,
+            agents=Composite(action=Categorical(5, shape=agent_dims, device=self.device), shape=agent_dims),
+            shape=batch_dims,
         )
         self.reward_spec = Composite(
-            agents=Composite(reward=Unbounded(shape=(*an, 1), device=self.device), shape=an),
-            shape=nb,
+            agents=Composite(reward=Unbounded(shape=(*agent_dims, 1), device=self.device), shape=agent_dims),
+            shape=batch_dims,
         )
         self.done_spec = Composite(
-            done=flag((*nb, 1)), terminated=flag((*nb, 1)), truncated=flag((*nb, 1)),
-            agents=Composite(done=flag((*an, 1)), terminated=flag((*an, 1)),
-                             truncated=flag((*an, 1)), shape=an),
-            shape=nb,
+            done=flag((*batch_dims, 1)), terminated=flag((*batch_dims, 1)), truncated=flag((*batch_dims, 1)),
+            agents=Composite(done=flag((*agent_dims, 1)), terminated=flag((*agent_dims, 1)),
+                             truncated=flag((*agent_dims, 1)), shape=agent_dims),
+            shape=batch_dims,
         )
 
     def _set_seed(self, seed: int | None):
@@ -380,26 +358,26 @@ class PogemaEnv(EnvBase):
                                    out["terminated"], out["truncated"], reward=out["reward"])
 
     def _to_tensordict(self, state, agent_term, agent_trunc, team_term, team_trunc, reward=None):
-        t = torch.from_numpy
+        as_tensor = torch.from_numpy  # shares the numpy memory, no copy
         if not self._batched:  # drop the slot dim in numpy: cheaper than squeezing a td
             state = {k: v[0] for k, v in state.items()}
             agent_term, agent_trunc = agent_term[0], agent_trunc[0]
             team_term, team_trunc = team_term[0], team_trunc[0]
             reward = None if reward is None else reward[0]
-        group = {name: t(state[name]) for name in (
+        group = {name: as_tensor(state[name]) for name in (
             "observation", "position", "goal", "active", "arrived", "arrival_step",
             "collisions", "obstacle_bumps")}
-        group.update(done=t((agent_term | agent_trunc)[..., None]),
-                     terminated=t(agent_term[..., None]), truncated=t(agent_trunc[..., None]))
+        group.update(done=as_tensor((agent_term | agent_trunc)[..., None]),
+                     terminated=as_tensor(agent_term[..., None]), truncated=as_tensor(agent_trunc[..., None]))
         if reward is not None:
-            group["reward"] = t(reward[..., None])
+            group["reward"] = as_tensor(reward[..., None])
         root = self.batch_size
         return TensorDict(
             {keys.GROUP: TensorDict(group, batch_size=(*root, self.num_agents)),
-             "step_count": t(np.asarray(state["step_count"])[..., None]),
-             "done": t(np.asarray(team_term | team_trunc)[..., None]),
-             "terminated": t(np.asarray(team_term)[..., None]),
-             "truncated": t(np.asarray(team_trunc)[..., None])},
+             "step_count": as_tensor(np.asarray(state["step_count"])[..., None]),
+             "done": as_tensor(np.asarray(team_term | team_trunc)[..., None]),
+             "terminated": as_tensor(np.asarray(team_term)[..., None]),
+             "truncated": as_tensor(np.asarray(team_trunc)[..., None])},
             batch_size=root, device=self.device,
         )
 

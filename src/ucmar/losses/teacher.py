@@ -15,8 +15,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from ucmar import keys
-
-TARGETS = ("binary", "soft", "action_flip")
+from ucmar.config import TEACHER_TARGETS as TARGETS
 
 
 def top2_entropy(logits: torch.Tensor) -> torch.Tensor:

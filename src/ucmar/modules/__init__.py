@@ -28,6 +28,7 @@ from ucmar.modules.messenger import (
     masked_softmax,
 )
 from ucmar.modules.neighbours import NeighbourSelector, gather_agents, pairwise_distance
+from ucmar.modules.policy import Policy
 from ucmar.modules.recurrent import RecurrentCore
 
 __all__ = [
@@ -39,6 +40,7 @@ __all__ = [
     "MessageFusion",
     "NeighbourSelector",
     "ObservationEncoder",
+    "Policy",
     "PolicyHead",
     "RandomGate",
     "RecurrentCore",

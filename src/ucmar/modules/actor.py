@@ -10,6 +10,7 @@ from torch.distributions import Categorical
 from torchrl.modules import ProbabilisticActor
 
 from ucmar import keys
+from ucmar.config import GATES, MESSENGERS, CommConfig, ModelConfig, SelectorConfig
 from ucmar.modules.encoder import ObservationEncoder
 from ucmar.modules.fusion import MessageFusion
 from ucmar.modules.gates import ConstantGate, IC3NetGate, RandomGate, StudentGate
@@ -23,8 +24,6 @@ from ucmar.modules.messenger import (
 from ucmar.modules.neighbours import NeighbourSelector
 from ucmar.modules.recurrent import RecurrentCore
 
-MESSENGERS = ("none", "attention", "tarmac", "ic3net")
-GATES = ("constant", "random", "student", "ic3net")
 
 @dataclass
 class ActorParts:
@@ -51,48 +50,57 @@ class ActorParts:
 
 
 def _make_gate(gate: str, d: int, gate_value: float, gate_p: float, tau_g: float,
-               gate_detach: bool = True):
+               gate_detach: bool = True) -> TensorDictModuleBase:
+    """The gate named ``gate`` (one of :data:`ucmar.config.GATES`)."""
     if gate == "constant":
         return ConstantGate(gate_value)
     if gate == "random":
         return RandomGate(gate_p)
     if gate == "student":
         return StudentGate(d, hidden=d, threshold=tau_g, detach_input=gate_detach)
-    return IC3NetGate(d)
+    if gate == "ic3net":
+        return IC3NetGate(d)
+    raise ValueError(f"gate={gate!r} is not valid; expected one of {list(GATES)}")
 
 
-def _make_messenger(messenger: str, d: int, d_msg: int, rounds: int, tarmac_neighbours: bool):
+def _make_messenger(messenger: str, d: int, d_msg: int, rounds: int,
+                    tarmac_neighbours: bool) -> TensorDictModuleBase:
+    """The messenger named ``messenger`` (one of :data:`ucmar.config.MESSENGERS`)."""
     if messenger == "none":
         return ZeroMessenger(d_msg)
     if messenger == "attention":
         return AttentionMessenger(d, d_msg=d_msg)
     if messenger == "tarmac":
         return TarMACMessenger(d, d_msg=d_msg, rounds=rounds, use_neighbours=tarmac_neighbours)
-    return IC3NetAggregator(d, d_msg=d_msg)
+    if messenger == "ic3net":
+        return IC3NetAggregator(d, d_msg=d_msg)
+    raise ValueError(f"messenger={messenger!r} is not valid; expected one of {list(MESSENGERS)}")
 
 
 def build_actor(
-    messenger: str = "attention",
-    gate: str = "student",
+    messenger: str = CommConfig.messenger,
+    gate: str = CommConfig.gate,
     *,
-    gate_value: float = 1.0,
-    gate_p: float = 0.5,
-    tau_g: float = 0.5,
-    gate_detach: bool = True,
-    rounds: int = 2,
+    gate_value: float = CommConfig.gate_value,
+    gate_p: float = CommConfig.gate_p,
+    tau_g: float = CommConfig.tau_g,
+    gate_detach: bool = CommConfig.gate_detach,
+    rounds: int = CommConfig.rounds,
     radius: float | None = None,
     top_k: int | None = None,
-    distance: str = "chebyshev",
+    distance: str = SelectorConfig.distance,
     tarmac_neighbours: bool = False,
-    d: int = 64,
-    conv_channels: int = 32,
-    encoder_kind: str = "cnn",
-    message_dim: int = 64,
-    recurrent: str | None = None,
+    d: int = ModelConfig.hidden,
+    conv_channels: int = ModelConfig.conv_channels,
+    encoder_kind: str = ModelConfig.encoder,
+    message_dim: int = ModelConfig.message_dim,
+    recurrent: str | None = ModelConfig.recurrent,
     in_channels: int = 3,
     obs_size: int = 11,
     n_actions: int = 5,
     action_spec=None,
+    messenger_module: TensorDictModuleBase | None = None,
+    gate_module: TensorDictModuleBase | None = None,
 ) -> ActorParts:
     """Compose an actor for one communication strategy (the presets of the paper's seven
     are the YAML files of ``conf/comm``, see :func:`ucmar.strategies.build_strategy`).
@@ -120,17 +128,27 @@ def build_actor(
         recurrent: None, ``"gru"`` or ``"lstm"`` (:class:`RecurrentCore` over ``z_obs``).
         in_channels, obs_size, n_actions: observation channels, side ``S``, actions.
         action_spec: optional action spec handed to the :class:`ProbabilisticActor`.
+        messenger_module: a messenger of one's own (a TensorDict module reading
+            ``z_obs`` and the selector's keys, writing ``message`` ``(*B, N, message_dim)``)
+            used instead of the one named ``messenger``; the neighbour selector is then
+            built. How a strategy plugs in its own module: :mod:`ucmar.strategies`.
+        gate_module: a gate of one's own (writing ``gate``, ``gate_prob``,
+            ``gate_weight``) used instead of the one named ``gate``.
+
+    The defaults are those of :class:`~ucmar.config.CommConfig` and
+    :class:`~ucmar.config.ModelConfig`, except ``radius=None`` and ``top_k=None`` (all
+    agents; the ucmar preset's selector is in ``conf/comm/ucmar.yaml``).
     """
-    if messenger not in MESSENGERS:
-        raise ValueError(f"messenger={messenger!r} is not one of {MESSENGERS}")
-    if gate not in GATES:
-        raise ValueError(f"gate={gate!r} is not one of {GATES}")
     encoder = ObservationEncoder(in_channels, obs_size, d, conv_channels, kind=encoder_kind)
     core = RecurrentCore(d, cell=recurrent) if recurrent is not None else None
+    if gate_module is None:
+        gate_module = _make_gate(gate, d, gate_value, gate_p, tau_g, gate_detach)
     needs_selector = messenger == "attention" or (messenger == "tarmac" and tarmac_neighbours)
+    if messenger_module is None:
+        messenger_module = _make_messenger(messenger, d, message_dim, rounds, tarmac_neighbours)
+    else:
+        needs_selector = True
     selector = NeighbourSelector(radius, top_k, distance) if needs_selector else None
-    gate_module = _make_gate(gate, d, gate_value, gate_p, tau_g, gate_detach)
-    messenger_module = _make_messenger(messenger, d, message_dim, rounds, tarmac_neighbours)
     fusion = MessageFusion(d, d_msg=message_dim)
     head = PolicyHead(d, n_actions, hidden=d)
     pieces = [encoder, core, selector, gate_module, messenger_module, fusion]

@@ -11,8 +11,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from ucmar import keys
-
-ENCODERS = ("cnn", "mlp")
+from ucmar.config import ENCODERS
 
 
 class ObservationEncoder(TensorDictModuleBase):

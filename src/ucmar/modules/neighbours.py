@@ -10,8 +10,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from ucmar import keys
-
-DISTANCES = ("chebyshev", "manhattan", "euclidean")
+from ucmar.config import DISTANCES
 
 
 def active_mask(

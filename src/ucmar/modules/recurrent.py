@@ -11,8 +11,7 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import TensorDictPrimer
 
 from ucmar import keys
-
-CELLS = ("gru", "lstm")
+from ucmar.config import RECURRENT_CELLS as CELLS
 
 
 def _as_tuple(key: NestedKey) -> tuple[str, ...]:

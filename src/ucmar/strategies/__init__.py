@@ -1,58 +1,36 @@
 """The strategy registry: a strategy name -> a function that builds its :class:`Policy`.
 
-A strategy is a YAML file in ``conf/comm/`` (its :class:`~ucmar.config.CommConfig`) plus,
-at most, one small module. The seven strategies of the paper (none, always, random,
-nearest, ic3net, tarmac, ucmar) differ only in their config, so they share
-:func:`build_from_config`; a new strategy with a module of its own registers a builder::
+A strategy is a YAML file in ``conf/comm/`` (its :class:`~ucmar.config.CommConfig`, read
+by :func:`ucmar.config.comm_preset`) plus, at most, one small module. The seven
+strategies of the paper (none, always, random, nearest, ic3net, tarmac, ucmar) differ
+only in their config, so they share :func:`build_from_config`. A new strategy with a
+module of its own registers a builder that hands the module to :func:`build_from_config`,
+which puts it in the actor in place of the named one::
 
     from ucmar.strategies import register_strategy, build_from_config
 
     @register_strategy("mine")
     def build_mine(comm, model, obs_size):
-        policy = build_from_config(comm, model, obs_size)
-        policy.parts.messenger = MyMessenger(...)   # or anything else
-        return policy
+        return build_from_config(comm, model, obs_size,
+                                 messenger=MyMessenger(model.hidden, model.message_dim))
 
-and ships ``conf/comm/mine.yaml`` with ``name: mine``.
+and ships ``conf/comm/mine.yaml`` with ``name: mine``. ``MyMessenger`` is a TensorDict
+module reading ``z_obs`` (and the neighbour selector's keys) and writing ``message``
+``(*B, N, message_dim)``; ``gate=`` takes a gate module the same way.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
-import yaml
-from tensordict.nn import TensorDictSequential
-from torch import nn
+from tensordict.nn import TensorDictModuleBase
 
-from ucmar.config import CommConfig, ModelConfig, to_dataclass
+from ucmar.config import CommConfig, ConfigError, ModelConfig, comm_preset
 from ucmar.losses.teacher import TeacherGateLoss
 from ucmar.modules.actor import ActorParts, build_actor
 from ucmar.modules.critic import ResidualQuantileCritic
-
-
-class Policy(nn.Module):
-    """Everything a strategy trains: the actor, the critic and (for a student gate) the
-    teacher. ``parameters()`` covers all of them once.
-
-    Attributes:
-        parts: the actor and its pieces (:class:`~ucmar.modules.actor.ActorParts`).
-        actor: the decentralised ``ProbabilisticActor`` (what is executed and exported).
-        critic: the residual quantile critic (Eq. 32-35), training only.
-        teacher: the teacher path and gate loss (Eq. 24-31), or ``None``.
-        value: ``trunk -> critic``, what GAE runs on observations.
-    """
-
-    def __init__(self, parts: ActorParts, critic: ResidualQuantileCritic,
-                 teacher: TeacherGateLoss | None):
-        super().__init__()
-        self.parts = parts
-        self.actor = parts.actor
-        self.critic = critic
-        self.teacher = teacher
-        self.value = TensorDictSequential(parts.trunk, critic)
-
+from ucmar.modules.policy import Policy
 
 StrategyBuilder = Callable[[CommConfig, ModelConfig, int], Policy]
 STRATEGIES: dict[str, StrategyBuilder] = {}
@@ -68,19 +46,6 @@ def register_strategy(name: str) -> Callable[[StrategyBuilder], StrategyBuilder]
         return builder
 
     return decorate
-
-
-COMM_CONFIG_DIR = Path(__file__).resolve().parent.parent / "conf" / "comm"
-
-
-def comm_preset(name: str) -> CommConfig:
-    """The :class:`CommConfig` of ``conf/comm/{name}.yaml``: the one place where each
-    strategy's settings are written down (Hydra reads the same files)."""
-    path = COMM_CONFIG_DIR / f"{name}.yaml"
-    if not path.is_file():
-        presets = sorted(p.stem for p in COMM_CONFIG_DIR.glob("*.yaml"))
-        raise ValueError(f"strategy {name!r} has no preset; expected one of {presets}")
-    return to_dataclass({"comm": yaml.safe_load(path.read_text())}).comm
 
 
 def actor_kwargs(comm: CommConfig, model: ModelConfig, obs_size: int = 11) -> dict[str, Any]:
@@ -102,18 +67,23 @@ def build_strategy(name: str, **overrides: Any) -> ActorParts:
     return build_actor(**{**actor_kwargs(comm_preset(name), ModelConfig()), **overrides})
 
 
-def build_from_config(comm: CommConfig, model: ModelConfig, obs_size: int) -> Policy:
-    """The generic builder: every option comes from the config."""
-    parts = build_actor(**actor_kwargs(comm, model, obs_size))
+def build_from_config(comm: CommConfig, model: ModelConfig, obs_size: int, *,
+                      messenger: TensorDictModuleBase | None = None,
+                      gate: TensorDictModuleBase | None = None) -> Policy:
+    """The generic builder: every option comes from the config; ``messenger`` and ``gate``
+    (modules) replace the ones the config names (see the module docstring)."""
+    parts = build_actor(**actor_kwargs(comm, model, obs_size), messenger_module=messenger,
+                        gate_module=gate)
     critic = ResidualQuantileCritic(model.hidden, n_quantiles=model.quantiles,
                                     hidden=2 * model.hidden,
                                     centralised=model.centralised_critic)
     teacher = None
     if comm.gate == "student":
-        t = comm.teacher
-        teacher = TeacherGateLoss(parts.head, parts.fusion, target=t.target, eps=t.eps,
-                                  eta=t.eta, percentile=t.percentile,
-                                  class_balanced=t.class_balanced)
+        settings = comm.teacher
+        teacher = TeacherGateLoss(parts.head, parts.fusion, target=settings.target,
+                                  eps=settings.eps, eta=settings.eta,
+                                  percentile=settings.percentile,
+                                  class_balanced=settings.class_balanced)
     return Policy(parts, critic, teacher)
 
 
@@ -122,8 +92,13 @@ for _name in ("none", "always", "random", "nearest", "ic3net", "tarmac", "ucmar"
 
 
 def build_policy(comm: CommConfig, model: ModelConfig, obs_size: int) -> Policy:
-    """Build the policy of strategy ``comm.name`` (see :data:`STRATEGIES`)."""
+    """Build the policy of strategy ``comm.name`` (see :data:`STRATEGIES`); an unknown
+    name raises :class:`~ucmar.config.ConfigError` naming the registered ones."""
     if comm.name not in STRATEGIES:
-        raise ValueError(f"comm.name={comm.name!r} is not a registered strategy; expected "
-                         f"one of {sorted(STRATEGIES)}")
+        raise ConfigError(f"comm.name={comm.name!r} is not a registered strategy; expected "
+                          f"one of {sorted(STRATEGIES)}")
     return STRATEGIES[comm.name](comm, model, obs_size)
+
+
+__all__ = ["STRATEGIES", "Policy", "StrategyBuilder", "actor_kwargs", "build_from_config",
+           "build_policy", "build_strategy", "comm_preset", "register_strategy"]

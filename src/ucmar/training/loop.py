@@ -20,10 +20,11 @@ from torchrl.envs.utils import ExplorationType
 
 from ucmar import keys
 from ucmar.config import ConfigError, ExperimentConfig, as_dict, to_dataclass, validate
-from ucmar.evaluation import make_env_from_config, with_policy_transforms
+from ucmar.envs.factory import make_env_from_config, with_policy_transforms
 from ucmar.losses.objective import UcmarLoss, masked_mean
-from ucmar.metrics import episode_metrics, message_degree
-from ucmar.strategies import Policy, build_policy
+from ucmar.metrics import TASK_METRICS, episode_metrics, message_degree
+from ucmar.modules.policy import Policy
+from ucmar.strategies import build_policy
 from ucmar.training.advantages import compute_advantages, penalise_communication
 from ucmar.training.checkpoint import (
     CHECKPOINT_NAME,
@@ -57,7 +58,11 @@ def train(cfg) -> tuple[Policy, dict]:
     Writes into ``cfg.run_dir``: ``config.yaml``, ``metrics.csv`` (one row per iteration)
     and ``checkpoint.pt`` (every ``checkpoint_every`` iterations and at the end).
     """
-    cfg, run_dir = setup(cfg)
+    return train_prepared(*setup(cfg))
+
+
+def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
+    """:func:`train` on a config and run directory that :func:`setup` returned."""
     algo = cfg.algo
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
@@ -144,8 +149,8 @@ def train(cfg) -> tuple[Policy, dict]:
             row.update(fps=frames_per_batch / elapsed, collect_s=t_collect, iteration_s=elapsed)
             logger.log(row)
 
-            last = iteration + 1 == iterations
-            if (iteration + 1) % cfg.checkpoint_every == 0 or last:
+            final_iteration = iteration + 1 == iterations
+            if (iteration + 1) % cfg.checkpoint_every == 0 or final_iteration:
                 save_checkpoint(checkpoint_path, policy=policy.state_dict(),
                                 optimiser=optimiser.state_dict(), iteration=iteration + 1,
                                 frames=frames, config=as_dict(cfg),
@@ -171,7 +176,7 @@ def rollout_stats(batch) -> dict[str, float]:
     episodes = episode_metrics(batch)
     n = len(episodes["success_rate"])
     out["episodes"] = n
-    for name in ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions"):
+    for name in TASK_METRICS:
         out[name] = float(episodes[name].mean()) if n else float("nan")
     return out
 
@@ -183,4 +188,5 @@ def write_json(path: Path, data: dict) -> None:
     tmp.replace(path)
 
 
-__all__ = ["CheckpointError", "NonFiniteLossError", "train", "rollout_stats", "write_json"]
+__all__ = ["CheckpointError", "NonFiniteLossError", "rollout_stats", "setup", "train",
+           "train_prepared", "write_json"]

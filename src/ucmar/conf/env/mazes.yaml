@@ -1,10 +1,4 @@
 # One-cell corridors with dead ends and some loops (ucmar.envs.maps.mazes).
+# Merged onto EnvConfig's defaults (ucmar/config.py): only what differs is written.
 family: mazes
-num_agents: 8
 size: 13
-max_steps: 64
-on_target: finish
-collision_system: priority
-obs_radius: 5
-reward: {goal: 1.0, step_cost: 0.0, shaping: 0.1, team: false}
-map_options: {}

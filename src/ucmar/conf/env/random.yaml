@@ -1,10 +1,4 @@
-# POGEMA's own Random maps: Bernoulli(density) obstacles.
+# POGEMA's own Random maps: Bernoulli(density) obstacles. This is the default env: its
+# values are the defaults of EnvConfig (ucmar/config.py): 8 agents, 12x12, density 0.2
+# (the generator's default, ucmar.envs.maps.random_maps.DEFAULT_DENSITY).
 family: random
-num_agents: 8
-size: 12
-max_steps: 64
-on_target: finish
-collision_system: priority
-obs_radius: 5
-reward: {goal: 1.0, step_cost: 0.0, shaping: 0.1, team: false}
-map_options: {density: 0.2}

@@ -1,4 +1,2 @@
+# metrics.csv only (it is written with every backend). The default of LoggerConfig.
 backend: csv
-mode: offline
-project: ucmar
-progress: true

@@ -1,4 +1,2 @@
+# TensorBoard event files beside metrics.csv (needs the tensorboard package).
 backend: tensorboard
-mode: offline
-project: ucmar
-progress: true

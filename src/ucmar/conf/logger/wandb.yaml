@@ -1,5 +1,2 @@
-# Offline by default: no login, no network. `logger.mode=online` for an account.
+# Offline by default (LoggerConfig.mode): no login, no network. `logger.mode=online` for an account.
 backend: wandb
-mode: offline
-project: ucmar
-progress: true

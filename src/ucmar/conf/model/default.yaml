@@ -1,7 +1,3 @@
-hidden: 64
-conv_channels: 16
-encoder: cnn
-message_dim: 64
-recurrent: null
-quantiles: 16
-centralised_critic: false
+# The default model: every value is a default of ModelConfig (ucmar/config.py).
+# d=64, a CNN + MLP encoder with 16 conv channels, messages of 64, no recurrent core,
+# K=16 quantiles, a decentralised critic.

@@ -6,7 +6,7 @@ and their generators are listed in one place, :data:`MAP_FAMILIES`:
 ============  =====================================  ==============  =========================
 family        generator                              default size    options (defaults)
 ============  =====================================  ==============  =========================
-``random``    :func:`random_maps.generate_random`    16 x 16         ``density=0.3``,
+``random``    :func:`random_maps.generate_random`    16 x 16         ``density=0.2``,
                                                                      ``single_component=False``
 ``mazes``     :func:`mazes.generate_maze`            17 x 17         ``corridor_width=1``,
                                                                      ``wall_removal=0.2``

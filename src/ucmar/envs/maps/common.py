@@ -361,13 +361,13 @@ def bfs_distances(obstacles, goals, unreachable: int = UNREACHABLE) -> np.ndarra
     if n == 0:
         return np.full((0, h, w), unreachable, dtype=np.int32)
     # One flat array of N padded maps: a frame of obstacle cells around each map makes the
-    # four moves the flat offsets +-1 and +-wp, and keeps maps from leaking into each other.
-    wp = w + 2
-    cells = (h + 2) * wp
+    # four moves the flat offsets +-1 and +-framed_w, and keeps maps from leaking into each other.
+    framed_w = w + 2
+    cells = (h + 2) * framed_w
     total = n * cells
-    framed = np.zeros((h + 2, wp), dtype=bool)
+    framed = np.zeros((h + 2, framed_w), dtype=bool)
     framed[1:-1, 1:-1] = ~obs
-    goal_idx = np.arange(n) * cells + (g[:, 0] + 1) * wp + g[:, 1] + 1
+    goal_idx = np.arange(n) * cells + (g[:, 0] + 1) * framed_w + g[:, 1] + 1
     unvisited = np.tile(framed.ravel(), n)  # free and not reached yet
     unvisited[goal_idx] = False
     frontier = np.zeros(total, dtype=bool)
@@ -375,42 +375,19 @@ def bfs_distances(obstacles, goals, unreachable: int = UNREACHABLE) -> np.ndarra
     grown = np.zeros(total, dtype=bool)
     # dist(cell) = number of levels after which the cell is still unvisited
     count = np.zeros(total, dtype=np.uint16 if h * w < 65_000 else np.int32)
-    inner = grown[wp:total - wp]
+    inner = grown[framed_w:total - framed_w]
     while True:
         np.add(count, unvisited, out=count)
-        np.logical_or(frontier[wp - 1:total - wp - 1], frontier[wp + 1:total - wp + 1], out=inner)
-        inner |= frontier[:total - 2 * wp]
-        inner |= frontier[2 * wp:]
+        np.logical_or(frontier[framed_w - 1:total - framed_w - 1], frontier[framed_w + 1:total - framed_w + 1], out=inner)
+        inner |= frontier[:total - 2 * framed_w]
+        inner |= frontier[2 * framed_w:]
         grown &= unvisited  # also clears the ends, which are frame cells
         if not grown.any():
             break
         unvisited ^= grown
         frontier, grown = grown, frontier
-        inner = grown[wp:total - wp]
-    shape = (n, h + 2, wp)
+        inner = grown[framed_w:total - framed_w]
+    shape = (n, h + 2, framed_w)
     dist = count.reshape(shape)[:, 1:-1, 1:-1].astype(np.int32)
     dist[unvisited.reshape(shape)[:, 1:-1, 1:-1] | obs[None]] = unreachable
-    return dist
-    free = ~obs
-    idx = np.arange(n)
-    frontier = np.zeros((n, h, w), dtype=bool)
-    frontier[idx, g[:, 0], g[:, 1]] = True
-    visited = frontier.copy()
-    dist[idx, g[:, 0], g[:, 1]] = 0
-    grown = np.empty_like(frontier)
-    level = 0
-    while True:
-        level += 1
-        grown[:] = False
-        grown[:, 1:, :] |= frontier[:, :-1, :]
-        grown[:, :-1, :] |= frontier[:, 1:, :]
-        grown[:, :, 1:] |= frontier[:, :, :-1]
-        grown[:, :, :-1] |= frontier[:, :, 1:]
-        grown &= free
-        grown &= ~visited
-        if not grown.any():
-            break
-        dist[grown] = level
-        visited |= grown
-        frontier, grown = grown, frontier
     return dist
