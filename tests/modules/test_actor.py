@@ -1,14 +1,24 @@
 import pytest
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
 
 from ucmar import keys
+from ucmar.config import ConfigError, ModelConfig, comm_preset
 from ucmar.losses import TeacherGateLoss
 from ucmar.modules import (
+    AttentionMessenger,
+    ConstantGate,
+    IC3NetAggregator,
+    IC3NetGate,
+    RandomGate,
     RecurrentCore,
     ResidualQuantileCritic,
+    StudentGate,
+    TarMACMessenger,
+    ZeroMessenger,
     build_actor,
     replay_stochastic,
 )
@@ -38,19 +48,101 @@ def test_none_strategy_is_exactly_local(agent_td):
     assert td.get(keys.GATE).eq(0).all()
 
 
-def test_strategy_presets_match_the_table():
-    assert build_strategy("ucmar").selector.top_k == 4
-    assert build_strategy("always").selector.top_k is None
+GATE_CLASSES = {"constant": ConstantGate, "random": RandomGate, "student": StudentGate,
+                "ic3net": IC3NetGate}
+MESSENGER_CLASSES = {"none": ZeroMessenger, "attention": AttentionMessenger,
+                     "tarmac": TarMACMessenger, "ic3net": IC3NetAggregator}
+
+
+@pytest.mark.parametrize("name", sorted(STRATEGIES))
+def test_strategy_actor_is_built_from_its_preset(name):
+    """Every piece of the actor follows conf/comm/<name>.yaml (read via comm_preset)."""
+    preset = comm_preset(name)
+    parts = build_strategy(name)
+    assert type(parts.gate) is GATE_CLASSES[preset.gate]
+    assert type(parts.messenger) is MESSENGER_CLASSES[preset.messenger]
+    if preset.gate == "constant":
+        assert parts.gate.value == preset.gate_value
+    if preset.gate == "random":
+        assert parts.gate.p == preset.gate_p
+    if preset.gate == "student":
+        assert parts.gate.threshold == preset.tau_g
+    if preset.messenger == "tarmac":
+        assert parts.messenger.rounds == preset.rounds
+    # the selector exists for attention only (TarMAC and IC3Net range over all agents)
+    assert (parts.selector is not None) == (preset.messenger == "attention")
+    if parts.selector is not None:
+        sel = preset.selector
+        assert (parts.selector.radius, parts.selector.top_k, parts.selector.distance) == (
+            sel.radius, sel.top_k, sel.distance)
+
+
+def test_build_strategy_overrides_and_refusals():
     assert build_strategy("random", gate_p=0.25).gate.p == 0.25
-    assert build_strategy("tarmac").messenger.rounds == 2
-    assert build_strategy("ic3net").selector is None
-    assert build_strategy("none").selector is None
-    with pytest.raises(ValueError, match="'bogus' has no preset; expected one of"):
+    with pytest.raises(ConfigError, match="'bogus' has no preset; expected one of"):
         build_strategy("bogus")
-    with pytest.raises(ValueError, match="transformer"):
+    with pytest.raises(ValueError, match=r"messenger='transformer' is not valid; expected one "
+                                         r"of \['none', 'attention', 'tarmac', 'ic3net'\]"):
         build_actor(messenger="transformer")
-    with pytest.raises(ValueError, match="always_on"):
+    with pytest.raises(ValueError, match=r"gate='always_on' is not valid; expected one of "
+                                         r"\['constant', 'random', 'student', 'ic3net'\]"):
         build_actor(gate="always_on")
+
+
+def test_build_actor_defaults_are_the_config_defaults(agent_td):
+    """build_actor() with no argument is the default ModelConfig's network (16 channels)."""
+    parts = build_actor()
+    assert parts.encoder.net[0].out_channels == ModelConfig().conv_channels == 16
+    td = parts.actor(agent_td(batch=(1,), n=3))
+    assert td.get(keys.Z_OBS).shape[-1] == ModelConfig().hidden == 64
+    assert td.get(keys.MESSAGE).shape[-1] == ModelConfig().message_dim == 64
+
+
+class CountingMessenger(TensorDictModuleBase):
+    """A messenger of one's own: the mean of the neighbours' z_obs, projected; counts calls."""
+
+    def __init__(self, d, d_msg):
+        super().__init__()
+        self.in_keys, self.out_keys = [keys.Z_OBS], [keys.MESSAGE]
+        self.proj = torch.nn.Linear(d, d_msg)
+        self.calls = 0
+
+    def forward(self, td):
+        self.calls += 1
+        z = td.get(keys.Z_OBS)
+        td.set(keys.MESSAGE, self.proj(z.mean(-2, keepdim=True).expand_as(z)))
+        return td
+
+
+def test_a_registered_strategy_with_its_own_messenger_runs_it(agent_td):
+    from ucmar.config import CommConfig
+    from ucmar.strategies import build_from_config, build_policy, register_strategy
+
+    @register_strategy("counting")
+    def build_counting(comm, model, obs_size):
+        return build_from_config(comm, model, obs_size,
+                                 messenger=CountingMessenger(model.hidden, model.message_dim))
+
+    try:
+        model = ModelConfig(hidden=16, message_dim=8, conv_channels=4)
+        comm = CommConfig(name="counting", gate="constant", gate_value=1.0)
+        policy = build_policy(comm, model, 11)
+        messenger = policy.parts.messenger
+        assert isinstance(messenger, CountingMessenger)
+        td = policy.actor(agent_td(batch=(2,), n=4))
+        assert messenger.calls == 1
+        # its message reaches the action: zeroing its projection changes z_fuse
+        fused = td.get(keys.Z_FUSE).clone()
+        with torch.no_grad():
+            messenger.proj.weight.zero_()
+            messenger.proj.bias.fill_(3.0)
+        again = policy.actor(agent_td(batch=(2,), n=4))
+        assert messenger.calls == 2
+        assert not torch.allclose(again.get(keys.Z_FUSE), fused)
+        # its parameters are trained: they are among the policy's
+        assert {id(p) for p in messenger.parameters()} <= {id(p) for p in policy.parameters()}
+    finally:
+        STRATEGIES.pop("counting")
 
 
 # positions (0, 2^a): every agent's distances to the others are all different, so top-k has

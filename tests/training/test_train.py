@@ -10,27 +10,16 @@ import torch
 from tensordict import TensorDict
 
 from ucmar import keys
-from ucmar.config import CommConfig, ConfigError, SelectorConfig
+from ucmar.config import ConfigError, comm_preset
 from ucmar.losses.objective import UcmarLoss
 from ucmar.pipeline import run_experiment
-from ucmar.strategies import build_policy
+from ucmar.strategies import STRATEGIES, build_policy
 from ucmar.training import loop
 from ucmar.training.advantages import compute_advantages, penalise_communication
 from ucmar.training.checkpoint import CheckpointError
 
 TIMING = {"fps", "collect_s", "iteration_s"}
-STRATEGY_CONFIGS = {
-    "none": CommConfig(name="none", messenger="none", gate="constant", gate_value=0.0),
-    "always": CommConfig(name="always", gate="constant", gate_value=1.0,
-                         selector=SelectorConfig(top_k=None)),
-    "random": CommConfig(name="random", gate="random", gate_p=0.5),
-    "nearest": CommConfig(name="nearest", gate="constant", gate_value=1.0),
-    "ic3net": CommConfig(name="ic3net", messenger="ic3net", gate="ic3net",
-                         selector=SelectorConfig(radius=None, top_k=None)),
-    "tarmac": CommConfig(name="tarmac", messenger="tarmac", gate="constant", gate_value=1.0,
-                         selector=SelectorConfig(radius=None, top_k=None)),
-    "ucmar": CommConfig(name="ucmar"),
-}
+STRATEGY_CONFIGS = {name: comm_preset(name) for name in STRATEGIES}  # conf/comm/*.yaml
 
 
 def read_rows(run_dir):
@@ -41,9 +30,9 @@ def read_rows(run_dir):
 @pytest.mark.parametrize("name", sorted(STRATEGY_CONFIGS))
 def test_every_strategy_trains_with_finite_losses(tiny, name):
     cfg = tiny(comm=STRATEGY_CONFIGS[name])
-    _, last = loop.train(cfg)
+    _, last_row = loop.train(cfg)
     rows = read_rows(cfg.run_dir)
-    assert len(rows) == 4 and last["frames"] == 128
+    assert len(rows) == 4 and last_row["frames"] == 128
     for row in rows:
         for k, v in row.items():
             if k.startswith("loss_"):
@@ -214,9 +203,26 @@ def test_recurrent_core_trains_end_to_end(tiny):  # its resets: tests/modules/te
     cfg = tiny(comm=STRATEGY_CONFIGS["ic3net"], model=replace(tiny().model, recurrent="gru"))
     summary = run_experiment(cfg)
     rows = read_rows(cfg.run_dir)
-    assert len(rows) == 4 and all(torch.isfinite(torch.tensor(float(r["loss_objective"])))
-                                  for r in rows)
-    assert 0.0 <= summary["eval"]["success_rate"][0] <= 1.0
+    # 4 iterations of num_envs * rollout_steps = 2 * 16 = 32 frames
+    assert [int(r["frames"]) for r in rows] == [32, 64, 96, 128]
+    assert all(torch.isfinite(torch.tensor(float(r["loss_objective"]))) for r in rows)
+    # the GRU was trained and saved: its weights are in the checkpoint and moved from init
+    state = torch.load(Path(cfg.run_dir) / "checkpoint.pt", weights_only=False)["policy"]
+    torch.manual_seed(cfg.seed)
+    fresh = build_policy(cfg.comm, cfg.model, 2 * cfg.env.obs_radius + 1)
+    core_ids = {id(p) for p in fresh.parts.core.parameters()}
+    gru = [name for name, p in fresh.named_parameters() if id(p) in core_ids]
+    assert len(gru) == 4  # GRUCell: weight_ih, weight_hh, bias_ih, bias_hh
+    init = fresh.state_dict()
+    assert all(not torch.equal(state[name], init[name]) for name in gru)
+    # eval: eval.episodes episodes of 3 agents, so each episode's SR is a multiple of 1/3,
+    # and the summary is their mean
+    with open(Path(cfg.run_dir) / "eval_episodes.csv", newline="") as fh:
+        episodes = [float(r["success_rate"]) for r in csv.DictReader(fh)
+                    if r["policy"] == "ic3net"]
+    assert len(episodes) == cfg.eval.episodes == 4
+    assert all(abs(3 * sr - round(3 * sr)) < 1e-6 for sr in episodes)
+    assert summary["eval"]["success_rate"][0] == pytest.approx(sum(episodes) / 4)
 
 
 def test_gae_reuses_the_next_steps_value_only_inside_an_episode(tiny):
