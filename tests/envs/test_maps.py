@@ -80,7 +80,7 @@ CASES = [
 def test_registry_lists_the_families():
     assert {"random", "mazes", "warehouse", "file"} == set(MAP_FAMILIES)
     assert family_options("mazes") == {"corridor_width": 1, "wall_removal": 0.2}
-    assert family_options("random") == {"density": 0.3, "single_component": False}
+    assert family_options("random") == {"density": 0.2, "single_component": False}
 
 
 @pytest.mark.parametrize("family,n,opts", CASES)
@@ -122,7 +122,7 @@ def test_random_is_pogemas_own_instance(seed):
     env = pogema_v0(GridConfig(num_agents=8, size=16, density=0.3, seed=seed, obs_radius=3))
     env.reset()
     grid = env.unwrapped.grid
-    inst = generate("random", 8, seed)
+    inst = generate("random", 8, seed, density=0.3)  # POGEMA's default density
     assert np.array_equal(inst.obstacles, grid.get_obstacles(ignore_borders=True).astype(bool))
     assert inst.starts.tolist() == [list(p) for p in grid.get_agents_xy(ignore_borders=True)]
     assert inst.goals.tolist() == [list(p) for p in grid.get_targets_xy(ignore_borders=True)]
