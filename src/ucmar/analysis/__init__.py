@@ -7,7 +7,11 @@
     python -m ucmar.analysis.generalization runs=DIR  # Fig. 7, Table 1: OOD families, team sizes
 
 Each writes a PNG, a CSV and a markdown table into ``out`` (default
-``docs/results/<name>/``). Shared pieces (finding runs, seed aggregation, radar
-normalisation) are in :mod:`ucmar.analysis.common`, figures in :mod:`ucmar.analysis.plots`;
-``docs/reproduce.md`` gives the commands that make every figure.
+``docs/results/<name>/``). Shared pieces, one job per module: :mod:`~ucmar.analysis.runs`
+(finding and reading run directories), :mod:`~ucmar.analysis.methods` (method ids, labels,
+styles), :mod:`~ucmar.analysis.aggregate` (seed aggregation),
+:mod:`~ucmar.analysis.radar` (radar normalisation), :mod:`~ucmar.analysis.report`
+(tables, CSV and markdown files), :mod:`~ucmar.analysis.cli` (the shared command line),
+:mod:`~ucmar.analysis.plots` (radar figures); ``docs/reproduce.md`` gives the commands
+that make every figure.
 """

@@ -15,7 +15,7 @@ def radar(ax, axis_labels, series: dict, styles: dict | None = None, title: str 
           fill_alpha: float = 0.08):
     """One radar chart on a polar ``ax``: ``series`` maps a legend label to one value in
     ``[0, 1]`` per axis (NaN drawn at the centre), larger = better (see
-    :func:`ucmar.analysis.common.radar_scores`)."""
+    :func:`ucmar.analysis.radar.radar_scores`)."""
     import numpy as np
 
     n = len(axis_labels)

@@ -7,7 +7,7 @@
 Reads the held-out evaluation of every run (``eval_episodes.csv``), aggregates SR, ES, SOC,
 makespan and collisions per (family, method) over seeds (per-seed means, then mean and 95%
 interval across seeds) and draws one radar per family, every axis oriented so that larger
-is better (:func:`ucmar.analysis.common.radar_scores`). ``random@p`` names the random gate
+is better (:func:`ucmar.analysis.radar.radar_scores`). ``random@p`` names the random gate
 at rate ``p`` (``comm.gate_p``). Writes ``strategies.png``, ``strategies.csv`` (one row per
 family, method and metric: mean, interval, seeds, radar score) and ``strategies.md``.
 """

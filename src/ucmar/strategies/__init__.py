@@ -100,5 +100,5 @@ def build_policy(comm: CommConfig, model: ModelConfig, obs_size: int) -> Policy:
     return STRATEGIES[comm.name](comm, model, obs_size)
 
 
-__all__ = ["STRATEGIES", "Policy", "StrategyBuilder", "actor_kwargs", "build_from_config",
-           "build_policy", "build_strategy", "comm_preset", "register_strategy"]
+__all__ = ["STRATEGIES", "StrategyBuilder", "actor_kwargs", "build_from_config", "build_policy",
+           "build_strategy", "register_strategy"]
