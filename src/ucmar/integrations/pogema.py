@@ -1,0 +1,191 @@
+"""``PogemaAgent``: a trained ucmar actor behind pogema-toolbox's algorithm interface.
+
+pogema-toolbox runs an algorithm as an object with ``act(observations) -> actions`` and
+``reset_states()`` inside plain ``pogema_v0``; this class is that object, without
+depending on pogema-toolbox (which pins wandb <= 0.13 and cannot be installed beside
+ucmar). A hand-written loop::
+
+    from pogema import GridConfig, pogema_v0
+    from ucmar.integrations.pogema import PogemaAgent
+
+    agent = PogemaAgent.load("runs/RUN/policy.pt2")        # greedy, torch alone
+    env = pogema_v0(GridConfig(..., observation_type="MAPF", obs_radius=5))
+    obs, info = env.reset()
+    agent.reset_states()
+    while True:
+        obs, reward, terminated, truncated, info = env.step(agent.act(obs))
+        if all(terminated) or all(truncated):
+            break
+
+Observations must be ``observation_type="MAPF"``: ucmar's neighbour selection needs every
+agent's global position, which POGEMA gives only there (``global_xy``,
+``global_target_xy``); other types are refused with :class:`ObservationTypeError`.
+
+Two exported files load: ``policy.pt2`` (:mod:`ucmar.integrations.export`; greedy actions
+only, torch alone) and ``policy.pt`` (the pickled TorchRL actor; greedy or sampled, and
+recurrent actors, whose hidden state this object carries between steps and
+:meth:`reset_states` clears). Registering the agent in pogema-toolbox: docs/deployment.md.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ucmar.integrations.export import EXPORT_FILE, META_FILE
+
+ON_TARGET = ("nothing", "finish")
+_MAPF_KEYS = ("obstacles", "agents", "global_xy", "global_target_xy")
+
+
+class ObservationTypeError(ValueError):
+    """The observations are not POGEMA's ``observation_type="MAPF"`` dicts."""
+
+
+def observations_to_arrays(observations) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """POGEMA ``MAPF`` observations (one dict per agent) -> ucmar's inputs.
+
+    Returns ``observation`` float32 ``(N, 3, S, S)`` (obstacles, agents, goal clipped onto
+    the view border exactly as POGEMA's default observation), ``position`` and ``goal``
+    int64 ``(N, 2)`` in map coordinates (POGEMA's padded ``global_xy`` minus the radius).
+    """
+    if not isinstance(observations, list | tuple) or not observations:
+        raise ObservationTypeError(
+            f"observations must be POGEMA's list of per-agent dicts, got "
+            f"{type(observations).__name__}")
+    first = observations[0]
+    missing = [k for k in _MAPF_KEYS if not isinstance(first, dict) or k not in first]
+    if missing:
+        got = sorted(first) if isinstance(first, dict) else type(first).__name__
+        raise ObservationTypeError(
+            f"PogemaAgent needs GridConfig(observation_type='MAPF'): ucmar selects each "
+            f"agent's neighbours from the global positions, which only 'MAPF' observations "
+            f"carry (missing {missing}; got {got})")
+    obstacles = np.stack([np.asarray(o["obstacles"], dtype=np.float32) for o in observations])
+    agents = np.stack([np.asarray(o["agents"], dtype=np.float32) for o in observations])
+    side = obstacles.shape[-1]
+    r = (side - 1) // 2
+    position = np.array([o["global_xy"] for o in observations], dtype=np.int64) - r
+    goal = np.array([o["global_target_xy"] for o in observations], dtype=np.int64) - r
+    n = len(observations)
+    goal_channel = np.zeros((n, side, side), dtype=np.float32)
+    d = np.clip(position - goal, -r, r)
+    goal_channel[np.arange(n), r - d[:, 0], r - d[:, 1]] = 1.0
+    return np.stack([obstacles, agents, goal_channel], axis=1), position, goal
+
+
+class PogemaAgent:
+    """pogema-toolbox's algorithm interface over an exported ucmar actor.
+
+    Use :meth:`load`. ``on_target`` says which POGEMA rule the env runs: under
+    ``"nothing"`` (the POGEMA benchmark) every agent acts at every step, under ``"finish"``
+    an agent standing on its goal has left the map and is inactive, as in ucmar's env.
+    """
+
+    def __init__(self, runner, *, greedy: bool, on_target: str = "nothing"):
+        if on_target not in ON_TARGET:
+            raise ValueError(f"on_target={on_target!r} is not valid; expected one of "
+                             f"{list(ON_TARGET)}")
+        self._runner = runner
+        self.greedy = greedy
+        self.on_target = on_target
+        self.last_gate: np.ndarray | None = None  # (N,) hard gate of the last act()
+
+    @classmethod
+    def load(cls, path: str | Path, greedy: bool = False, device: str = "cpu", *,
+             on_target: str = "nothing") -> PogemaAgent:
+        """An agent from ``policy.pt2`` (greedy only) or ``policy.pt`` (greedy or sampled)."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no exported policy at {str(path)!r}; expected a "
+                                    f"{EXPORT_FILE} or policy.pt written by a ucmar run")
+        if path.suffix == ".pt2":
+            if not greedy:
+                raise ValueError(
+                    f"{str(path)!r} holds the greedy actor only (its output is the mode); "
+                    "load it with greedy=True, or load policy.pt for sampled actions")
+            return cls(_ProgramRunner(path, device), greedy=True, on_target=on_target)
+        if path.suffix == ".pt":
+            return cls(_ActorRunner(path, device, greedy), greedy=greedy, on_target=on_target)
+        raise ValueError(f"{str(path)!r} is neither a .pt2 nor a .pt file; expected "
+                         f"{EXPORT_FILE} or policy.pt from a ucmar run")
+
+    def act(self, observations) -> list[int]:
+        """One action (0 wait, 1 up, 2 down, 3 left, 4 right) per agent."""
+        obs, position, goal = observations_to_arrays(observations)
+        if self.on_target == "finish":
+            active = ~(position == goal).all(-1)
+        else:
+            active = np.ones(len(obs), dtype=bool)
+        action, gate = self._runner(torch.from_numpy(obs), torch.from_numpy(position),
+                                    torch.from_numpy(active))
+        self.last_gate = gate
+        return [int(a) for a in action]
+
+    def reset_states(self) -> None:
+        """Forget the recurrent state (if any): call it before every episode."""
+        self._runner.reset()
+
+
+class _ProgramRunner:
+    """``policy.pt2``: pads the team to the program's minimum agent count."""
+
+    def __init__(self, path: Path, device: str):
+        extra = {META_FILE: ""}
+        program = torch.export.load(str(path), extra_files=extra)
+        meta = json.loads(extra[META_FILE]) if extra[META_FILE] else {}
+        self.min_agents = int(meta.get("min_agents", 1))
+        self.device = torch.device(device)
+        self.module = program.module().to(self.device)
+
+    def __call__(self, obs, position, active):
+        n = obs.shape[0]
+        pad = max(0, self.min_agents - n)
+        if pad:
+            obs = torch.cat([obs, obs.new_zeros((pad, *obs.shape[1:]))])
+            position = torch.cat([position, position.new_zeros((pad, 2))])
+            active = torch.cat([active, active.new_zeros(pad)])
+        d = self.device
+        action, gate = self.module(obs[None].to(d), position[None].to(d), active[None].to(d))
+        return action[0, :n].cpu().numpy(), gate[0, :n].cpu().numpy()
+
+    def reset(self):
+        pass
+
+
+class _ActorRunner:
+    """``policy.pt``: the TorchRL actor, with its recurrent state carried across steps."""
+
+    def __init__(self, path: Path, device: str, greedy: bool):
+        from torchrl.envs.utils import ExplorationType
+
+        from ucmar import keys
+
+        self.keys = keys
+        self.device = torch.device(device)
+        self.actor = torch.load(path, map_location=self.device, weights_only=False)
+        self.mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+        self.state: dict = {}
+
+    @torch.no_grad()
+    def __call__(self, obs, position, active):
+        from tensordict import TensorDict
+        from torchrl.envs.utils import set_exploration_type
+
+        k, n = self.keys, obs.shape[0]
+        group = {"observation": obs, "position": position, "active": active, **self.state}
+        td = TensorDict({k.GROUP: TensorDict(group, batch_size=[n])}, batch_size=[],
+                        device=self.device)
+        with set_exploration_type(self.mode):
+            td = self.actor(td)
+        self.state = {key[-1]: td.get(("next", *key)) for key in (k.HIDDEN, k.CELL)
+                      if ("next", *key) in td.keys(True)}
+        gate = td.get(k.GATE, None)
+        gate = np.zeros(n, np.float32) if gate is None else gate.reshape(n).cpu().numpy()
+        return td.get(k.ACTION).cpu().numpy(), gate
+
+    def reset(self):
+        self.state = {}

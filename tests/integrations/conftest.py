@@ -1,0 +1,33 @@
+"""Tiny untrained actors (random weights are enough: greedy actions are deterministic)."""
+
+import pytest
+import torch
+
+from ucmar.integrations.export import export_policy
+from ucmar.modules import hard_gates
+from ucmar.strategies import build_strategy
+
+TINY = dict(d=16, conv_channels=8, message_dim=16, obs_size=7)  # obs_radius 3
+
+
+def tiny_parts(strategy: str, seed: int = 0, **overrides):
+    torch.manual_seed(seed)
+    parts = build_strategy(strategy, **{**TINY, **overrides})
+    parts.actor.eval()
+    return parts
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """``strategy -> (parts, policy.pt path, policy.pt2 path)`` for ucmar and ic3net."""
+    root = tmp_path_factory.mktemp("exported")
+    out = {}
+    for strategy in ("ucmar", "ic3net"):
+        parts = tiny_parts(strategy)
+        d = root / strategy
+        d.mkdir()
+        with hard_gates(parts.gate):
+            torch.save(parts.actor, d / "policy.pt")
+        export_policy(parts, d / "policy.pt2")
+        out[strategy] = (parts, d / "policy.pt", d / "policy.pt2")
+    return out
