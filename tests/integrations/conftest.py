@@ -11,8 +11,13 @@ TINY = dict(d=16, conv_channels=8, message_dim=16, obs_size=7)  # obs_radius 3
 
 
 def tiny_parts(strategy: str, seed: int = 0, **overrides):
+    """An actor with wide random weights, so that greedy actions and gates vary with the
+    observation (the default init gives nearly constant logits)."""
     torch.manual_seed(seed)
     parts = build_strategy(strategy, **{**TINY, **overrides})
+    with torch.no_grad():
+        for p in parts.actor.parameters():
+            p.normal_(0.0, 0.6)
     parts.actor.eval()
     return parts
 

@@ -46,6 +46,9 @@ def test_greedy_actions_and_gates_match_policy_pt(exported, strategy, b, n):
     assert torch.equal(action[~active], torch.zeros_like(action[~active]))  # wait
     assert torch.equal(gate, want_gate)
     assert set(gate.unique().tolist()) <= {0.0, 1.0} and not gate[~active].any()
+    if b * n > 20:  # the wide random weights open some gates and close others
+        assert set(gate[active].unique().tolist()) == {0.0, 1.0}
+        assert len(action[active].unique()) > 1
 
 
 def test_padding_with_inactive_agents_changes_no_action(exported):

@@ -105,6 +105,7 @@ class PogemaBatch:
         self.seed, self._episode = int(seed), np.zeros(nb, dtype=np.int64)
         self._pogema: list[Pogema | None] = [None] * nb
         self._instances: list[MapInstance | None] = [None] * nb
+        self._fixed: list[MapInstance] | None = None  # see fix_instances
         # generate one instance now, so that a bad map option fails here, before any work
         probe = generate(family, self.num_agents, seed=episode_seed(self.seed, split, 0, 0),
                          size=size, **self.map_options)
@@ -137,6 +138,23 @@ class PogemaBatch:
         self.seed = int(seed)
         self._episode[:] = 0
 
+    def fix_instances(self, instances: list[MapInstance] | None) -> None:
+        """From the next reset on, slot ``b`` plays ``instances[b]`` at every reset (the
+        map family is not drawn); ``None`` returns to the seeded schedule. Every instance
+        must have this batch's map shape and agent count, and there must be one per slot."""
+        if instances is not None:
+            instances = list(instances)
+            if len(instances) != self.num_envs:
+                raise ValueError(f"fix_instances got {len(instances)} instances for "
+                                 f"{self.num_envs} slots; expected one per slot")
+            for inst in instances:
+                if inst.obstacles.shape != self._shape or inst.num_agents != self.num_agents:
+                    raise ValueError(
+                        f"instance {inst.name!r} is {inst.obstacles.shape} with "
+                        f"{inst.num_agents} agents; this batch needs {self._shape} with "
+                        f"{self.num_agents}")
+        self._fixed = instances
+
     def schedule(self) -> dict:
         """Where the instance schedule stands (saved in checkpoints)."""
         return {"seed": self.seed, "episode": self._episode.copy()}
@@ -156,7 +174,11 @@ class PogemaBatch:
     def _load(self, b: int):
         seed = episode_seed(self.seed, self.split, b, int(self._episode[b]))
         self._episode[b] += 1
-        inst = generate(self.family, self.num_agents, seed=seed, size=self.size, **self.map_options)
+        if self._fixed is not None:
+            inst = self._fixed[b]
+        else:
+            inst = generate(self.family, self.num_agents, seed=seed, size=self.size,
+                            **self.map_options)
         if inst.obstacles.shape != self._shape:
             raise ValueError(f"map family {self.family!r} produced maps of shapes {self._shape} "
                              f"and {inst.obstacles.shape}; a batched env needs one shape")

@@ -1,0 +1,109 @@
+"""PogemaAgent in a plain pogema_v0 loop takes the actions ucmar's own evaluation takes."""
+
+import numpy as np
+import pytest
+import torch
+from pogema import GridConfig, pogema_v0
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from ucmar import keys
+from ucmar.envs import PogemaEnv
+from ucmar.envs.maps import generate
+from ucmar.integrations.pogema import ObservationTypeError, PogemaAgent, observations_to_arrays
+
+R, N, T = 3, 6, 12
+
+
+def instance(seed=4):
+    return generate("random", N, seed=seed, size=8, density=0.15)
+
+
+def ucmar_actions(actor_path, inst, on_target, collision_system):
+    """(T, N) greedy actions of ucmar's evaluation path (env + pickled actor)."""
+    env = PogemaEnv("random", N, size=8, max_steps=T, on_target=on_target,
+                    collision_system=collision_system, obs_radius=R, batch_size=1,
+                    split="eval", density=0.15)
+    env.core.fix_instances([inst])
+    actor = torch.load(actor_path, weights_only=False)
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        rollout = env.rollout(T, actor, break_when_any_done=True)
+    return rollout.get(keys.ACTION)[0].numpy()
+
+
+def pogema_actions(agent, inst, on_target, collision_system):
+    env = pogema_v0(GridConfig(**inst.to_pogema_kwargs(), obs_radius=R, on_target=on_target,
+                               collision_system=collision_system, max_episode_steps=T,
+                               observation_type="MAPF", seed=0))
+    obs, _ = env.reset()
+    agent.reset_states()
+    out = []
+    while True:
+        actions = agent.act(obs)
+        out.append(actions)
+        obs, _, terminated, truncated, _ = env.step(actions)
+        if all(terminated) or all(truncated):
+            return np.array(out)
+
+
+@pytest.mark.parametrize("strategy", ["ucmar", "ic3net"])
+@pytest.mark.parametrize("file", ["policy.pt2", "policy.pt"])
+@pytest.mark.parametrize("on_target", ["nothing", "finish"])
+def test_same_greedy_actions_as_ucmar_evaluation(exported, strategy, file, on_target):
+    _, pt, _ = exported[strategy]
+    inst = instance()
+    want = ucmar_actions(pt, inst, on_target, "priority")
+    agent = PogemaAgent.load(pt.parent / file, greedy=True, on_target=on_target)
+    got = pogema_actions(agent, inst, on_target, "priority")
+    assert got.shape == want.shape and len(got) >= 2
+    if on_target == "finish":  # inactive agents' actions are ignored by both envs
+        moving = np.ones_like(want, dtype=bool)
+        env = pogema_v0(GridConfig(**inst.to_pogema_kwargs(), obs_radius=R, on_target="finish",
+                                   max_episode_steps=T, seed=0))
+        env.reset()
+        for t, a in enumerate(want):
+            moving[t] = [env.unwrapped.grid.is_active[i] for i in range(N)]
+            env.step(a.tolist())
+        assert np.array_equal(got[moving], want[moving])
+    else:
+        assert np.array_equal(got, want)
+    assert agent.last_gate.shape == (N,)
+
+
+def test_observation_conversion_reproduces_pogema_default_observation():
+    inst = instance(seed=7)
+    kwargs = dict(**inst.to_pogema_kwargs(), obs_radius=R, max_episode_steps=T, seed=0)
+    mapf, _ = pogema_v0(GridConfig(**kwargs, observation_type="MAPF")).reset()
+    default, _ = pogema_v0(GridConfig(**kwargs)).reset()
+    obs, position, goal = observations_to_arrays(mapf)
+    assert np.array_equal(obs, np.stack(default))  # goal channel clipped as POGEMA clips it
+    assert np.array_equal(position, inst.starts) and np.array_equal(goal, inst.goals)
+
+
+def test_refuses_other_observation_types_saying_why(exported):
+    agent = PogemaAgent.load(exported["ucmar"][2], greedy=True)
+    inst = instance()
+    for obs_type in ("default", "POMAPF"):
+        obs, _ = pogema_v0(GridConfig(**inst.to_pogema_kwargs(), obs_radius=R, seed=0,
+                                      observation_type=obs_type)).reset()
+        with pytest.raises(ObservationTypeError, match="observation_type='MAPF'.*positions"):
+            agent.act(obs)
+
+
+def test_pt2_refuses_sampling_and_bad_paths(exported, tmp_path):
+    with pytest.raises(ValueError, match="greedy=True"):
+        PogemaAgent.load(exported["ucmar"][2], greedy=False)
+    with pytest.raises(FileNotFoundError, match="no exported policy"):
+        PogemaAgent.load(tmp_path / "missing.pt2")
+    (tmp_path / "x.onnx").write_text("")
+    with pytest.raises(ValueError, match="neither a .pt2 nor a .pt"):
+        PogemaAgent.load(tmp_path / "x.onnx")
+
+
+def test_sampled_actions_from_policy_pt_are_reproducible_under_a_seed(exported):
+    agent = PogemaAgent.load(exported["ucmar"][1], greedy=False)
+    inst = instance()
+    torch.manual_seed(3)
+    a = pogema_actions(agent, inst, "nothing", "soft")
+    torch.manual_seed(3)
+    b = pogema_actions(agent, inst, "nothing", "soft")
+    assert np.array_equal(a, b) and set(np.unique(a)) <= set(range(5))
