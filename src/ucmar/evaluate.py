@@ -296,6 +296,10 @@ class EvaluateConfig:
     out: str | None = None
     eval: EvalOptions = field(default_factory=EvalOptions)
     num_threads: int | None = None
+    # a POGEMA-benchmark experiment file and its limits (ucmar.integrations.benchmark)
+    benchmark: str | None = None
+    benchmark_agents: list[int] | None = None
+    benchmark_maps: int | None = None
 
 
 _cs = ConfigStore.instance()
@@ -307,6 +311,9 @@ def main(cfg: DictConfig) -> float:
     c = OmegaConf.to_container(cfg, resolve=True)
     if c.get("num_threads"):
         torch.set_num_threads(c["num_threads"])
+    if c.get("benchmark"):
+        from ucmar.integrations.benchmark import main as benchmark_main
+        return benchmark_main(c)
     try:
         summary = evaluate_checkpoint(
             c["checkpoint"], c.get("env"), c["episodes"], num_agents=c.get("num_agents"),

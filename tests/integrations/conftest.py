@@ -36,3 +36,20 @@ def exported(tmp_path_factory):
         export_policy(parts, d / "policy.pt2")
         out[strategy] = (parts, d / "policy.pt", d / "policy.pt2")
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory):
+    """A real run directory from a tiny config (3 agents on 8x8 Random, obs_radius 3)."""
+    from dataclasses import replace
+
+    from helpers import tiny_config
+
+    from ucmar.pipeline import run_experiment
+
+    run_dir = tmp_path_factory.mktemp("tiny") / "comm=ucmar,env=random,seed=0"
+    cfg = tiny_config(run_dir)
+    cfg = replace(cfg, env=replace(cfg.env, obs_radius=3))
+    cfg.algo.total_frames = 64
+    run_experiment(cfg)
+    return run_dir

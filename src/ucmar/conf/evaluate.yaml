@@ -16,6 +16,9 @@ num_agents: null     # overrides the env's agent count (zero-shot scaling)
 references: false    # also evaluate uniform_random and astar on the same instances
 out: null            # null: <checkpoint's folder>/eval/<family>_n<N>/
 num_threads: null
+benchmark: null         # a POGEMA-benchmark experiment YAML (maps.yaml beside it): docs/environment.md
+benchmark_agents: null  # e.g. [8,32]: these agent counts of its num_agents grid
+benchmark_maps: null    # e.g. 16: the first 16 maps of its map_name grid
 eval:
   seed: null         # null: the checkpoint's eval.seed (the instances of its results.json)
   num_envs: 8
