@@ -313,7 +313,7 @@ def main(cfg: DictConfig) -> float:
         torch.set_num_threads(c["num_threads"])
     if c.get("benchmark"):
         from ucmar.integrations.benchmark import main as benchmark_main
-        return benchmark_main(c)
+        return benchmark_main(c, load_for_evaluation)
     try:
         summary = evaluate_checkpoint(
             c["checkpoint"], c.get("env"), c["episodes"], num_agents=c.get("num_agents"),

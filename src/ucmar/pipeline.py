@@ -80,6 +80,9 @@ def run_experiment(cfg) -> dict:
                         title=f"a held-out {cfg.env.family} instance")
     plot_training_curves(run_dir / "metrics.csv", run_dir / "figures" / "training_curves.png",
                          title=f"{cfg.comm.name} on {cfg.env.family} ({cfg.env.num_agents} agents)")
+    from ucmar.integrations.run_outputs import write_run_outputs
+
+    write_run_outputs(policy, cfg, run_dir)  # policy.pt2 and figures/episode.gif
     _print_summary(summary)
     return summary
 

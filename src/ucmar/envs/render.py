@@ -1,4 +1,5 @@
-"""Static pictures of MAPF instances and states with matplotlib (Agg, no display needed).
+"""Pictures of MAPF instances with matplotlib (Agg, no display needed): static figures and
+animated episodes.
 
 ``render_instance(obstacles, positions, goals, active=None, path=None, title=None, *,
 lines=True, labels=None, cell_inches=0.35, dpi=100) -> matplotlib.figure.Figure``
@@ -16,20 +17,44 @@ The figure is a bare :class:`matplotlib.figure.Figure` on an Agg canvas, not a p
 figure, so nothing global is touched and it is freed like any object.
 :func:`render_map_instance` draws a :class:`ucmar.envs.maps.MapInstance` at its starts;
 ``render_instance`` also accepts a ``MapInstance`` as its first argument.
+
+Animated episodes (GIF)
+-----------------------
+Each frame ``t`` shows the agents at their positions before action ``t`` (the last frame:
+after the last action), each agent's path so far as a thin line of its colour, its goal as
+the static square above, and the gate of step ``t``: a black ring
+around every agent whose hard gate is open (it fuses a message, Eq. 21-22) and a dotted
+grey line from it to every neighbour it hears (the selected neighbours; all other active
+agents for strategies without a selector, as :func:`ucmar.metrics.message_degree` counts).
+Inactive (finished) agents are drawn faded.
+
+``record_episode(env, policy, max_frames)`` runs one episode of a TorchRL policy on a
+:class:`~ucmar.envs.PogemaEnv` (a single instance, ``batch_size=1``) and returns an
+:class:`EpisodeTrace`; ``animate_episode(trace, path)`` writes the GIF with matplotlib's
+``PillowWriter`` (Pillow is a dependency of matplotlib, so it is always there);
+``animate_policy(policy, env, path)`` does both for a trained policy in execution mode. Frames are
+bounded by ``max_frames`` (default :data:`MAX_FRAMES`) so the file stays small and quick.
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import numpy as np
+import torch
 from matplotlib import colormaps
+from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
 from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
-__all__ = ["agent_colors", "render_instance", "render_map_instance"]
+from ucmar import keys
+
+__all__ = ["EpisodeTrace", "agent_colors", "animate_episode", "animate_policy",
+           "record_episode", "render_instance", "render_map_instance"]
 
 _OBSTACLE_COLOR = "#2b2b2b"
 _FREE_COLOR = "#ffffff"
@@ -141,9 +166,147 @@ def render_map_instance(instance, path: str | os.PathLike | None = None,
                            title=instance.name if title is None else title, **kwargs)
 
 
+# --------------------------------------------------------------------------- animation
+
+MAX_FRAMES = 48  # the default bound on an animation's frames
+
+
+@dataclass
+class EpisodeTrace:
+    """One episode, frame by frame (``F`` frames, ``N`` agents).
+
+    Attributes:
+        obstacles: bool ``(H, W)``.
+        goals: int64 ``(N, 2)``.
+        positions: int64 ``(F, N, 2)``.
+        active: bool ``(F, N)``.
+        gate: bool ``(F, N)``: the hard gate at that frame's step (False on the last frame).
+        links: ``F`` int arrays ``(E, 2)`` of ``(receiver, sender)`` pairs heard that step.
+        name: the instance's name.
+    """
+
+    obstacles: np.ndarray
+    goals: np.ndarray
+    positions: np.ndarray
+    active: np.ndarray
+    gate: np.ndarray
+    links: list
+    name: str = ""
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.positions)
+
+
+def _links(step, n: int) -> list[np.ndarray]:
+    """``(receiver, sender)`` pairs per time step of a ``(T,)`` rollout, for open gates."""
+    gate = step.get(keys.GATE).reshape(-1, n).numpy() > 0.5  # (T, N)
+    active = step.get(keys.ACTIVE).reshape(-1, n).numpy()
+    if keys.NEIGHBOUR_MASK in step.keys(True):
+        nbrs = step.get(keys.NEIGHBOURS).reshape(len(gate), n, -1).numpy()
+        mask = step.get(keys.NEIGHBOUR_MASK).reshape(len(gate), n, -1).numpy()
+    else:  # every other active agent
+        nbrs = np.broadcast_to(np.arange(n), (len(gate), n, n))
+        mask = active[:, None, :] & ~np.eye(n, dtype=bool)[None]
+    out = []
+    for t in range(len(gate)):
+        rows, slots = np.nonzero(mask[t] & gate[t][:, None])
+        out.append(np.stack([rows, nbrs[t][rows, slots]], 1).astype(np.int64))
+    return out
+
+
+@torch.no_grad()
+def record_episode(env, policy, max_frames: int = MAX_FRAMES) -> EpisodeTrace:
+    """Run ``policy`` for at most ``max_frames - 1`` steps (stopping when the episode ends)
+    on ``env`` (a :class:`~ucmar.envs.PogemaEnv` with ``batch_size=1``, possibly wrapped in
+    the policy's transforms); the caller sets the exploration type and the gates' mode."""
+    if max_frames < 2:
+        raise ValueError(f"max_frames={max_frames!r} is not valid; expected an integer >= 2")
+    base = getattr(env, "base_env", env)
+    rollout = env.rollout(max_frames - 1, policy, break_when_any_done=True)[0]  # (T,)
+    n = base.num_agents
+    inst = base.instance(0)
+    positions = torch.cat([rollout.get(keys.POSITION),
+                           rollout.get(("next", keys.POSITION))[-1:]]).numpy()
+    active = torch.cat([rollout.get(keys.ACTIVE), rollout.get(("next", keys.ACTIVE))[-1:]])
+    t = len(rollout)
+    if keys.GATE in rollout.keys(True):
+        gate = rollout.get(keys.GATE).reshape(t, n).numpy() > 0.5
+        links = _links(rollout, n)
+    else:
+        gate, links = np.zeros((t, n), bool), [np.zeros((0, 2), np.int64)] * t
+    gate = np.concatenate([gate, np.zeros((1, n), bool)])
+    links = [*links, np.zeros((0, 2), np.int64)]
+    return EpisodeTrace(np.asarray(inst.obstacles, bool), np.asarray(inst.goals), positions,
+                        active.numpy(), gate, links, inst.name)
+
+
+def animate_episode(trace: EpisodeTrace, path: str | os.PathLike, *, fps: int = 4,
+                    title: str | None = None, cell_inches: float = 0.3, dpi: int = 80) -> int:
+    """Write ``trace`` as an animated GIF to ``path``; returns the number of frames."""
+    n = trace.positions.shape[1]
+    fig = render_instance(trace.obstacles, trace.positions[0], trace.goals, trace.active[0],
+                          lines=False, labels=False, cell_inches=cell_inches,
+                          title=title or trace.name)
+    ax = fig.axes[0]
+    for patch in list(ax.patches)[1::2]:  # drop the static agent circles (goals stay)
+        patch.remove()
+    colors = agent_colors(n)
+    paths = [ax.plot([], [], color=colors[i], linewidth=1.0, alpha=0.7, zorder=3)[0]
+             for i in range(n)]
+    bodies = [ax.add_patch(Circle((0, 0), 0.34, facecolor=colors[i], edgecolor="none",
+                                  zorder=5)) for i in range(n)]
+    rings = [ax.add_patch(Circle((0, 0), 0.46, facecolor="none", edgecolor="black",
+                                 linewidth=1.4, zorder=6, visible=False)) for i in range(n)]
+    heard = LineCollection([], colors="#555555", linewidths=0.8, linestyles=":", zorder=4)
+    ax.add_collection(heard)
+    caption = ax.text(0.01, 0.99, "", transform=ax.transAxes, ha="left", va="top", fontsize=7,
+                      color="black", zorder=7,
+                      bbox=dict(facecolor="white", alpha=0.7, edgecolor="none", pad=1.0))
+
+    def draw(f: int):
+        pos = trace.positions[f]
+        for i in range(n):
+            rows, cols = trace.positions[: f + 1, i, 0], trace.positions[: f + 1, i, 1]
+            paths[i].set_data(cols, rows)
+            bodies[i].center = (pos[i, 1], pos[i, 0])
+            bodies[i].set_alpha(1.0 if trace.active[f, i] else 0.25)
+            rings[i].center = (pos[i, 1], pos[i, 0])
+            rings[i].set_visible(bool(trace.gate[f, i]))
+        pairs = trace.links[f]
+        heard.set_segments([[(pos[r, 1], pos[r, 0]), (pos[s, 1], pos[s, 0])] for r, s in pairs])
+        caption.set_text(f"step {f}/{trace.num_frames - 1}  gates open "
+                         f"{int(trace.gate[f].sum())}/{int(trace.active[f].sum())}")
+        return [*paths, *bodies, *rings, heard, caption]
+
+    anim = FuncAnimation(fig, draw, frames=trace.num_frames, blit=False)
+    anim.save(os.fspath(path), writer=PillowWriter(fps=fps), dpi=dpi)
+    return trace.num_frames
+
+
+def animate_policy(policy, env, path: str | os.PathLike, *, greedy: bool = True, seed: int = 0,
+                   max_frames: int = MAX_FRAMES, title: str | None = None) -> int:
+    """One episode of ``policy`` (a :class:`~ucmar.strategies.Policy`) on ``env`` (one
+    instance, ``batch_size=1``), in execution mode (hard gate), written as a GIF by
+    :func:`animate_episode`; returns the number of frames."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from ucmar.evaluation import with_policy_transforms
+    from ucmar.modules import hard_gates
+
+    env = with_policy_transforms(env, policy.parts.core)
+    mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+    with torch.random.fork_rng(), hard_gates(policy.parts.gate), set_exploration_type(mode):
+        torch.manual_seed(seed)
+        trace = record_episode(env, policy.actor, max_frames)
+    return animate_episode(trace, path, title=title)
+
+
 def main(argv=None) -> None:
     """``python -m ucmar.envs.render FAMILY [--agents N] [--seed S] [--out PNG] [k=v ...]``:
-    draw one instance of a map family (options as ``key=value``, e.g. ``density=0.2``)."""
+    draw one instance of a map family (options as ``key=value``, e.g. ``density=0.2``);
+    with ``--checkpoint C`` animate checkpoint C's actor on that instance (a GIF, see
+    "Animated episodes" in the module docstring)."""
     import argparse
 
     import yaml
@@ -155,15 +318,58 @@ def main(argv=None) -> None:
     parser.add_argument("--agents", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--size", type=int, default=None)
-    parser.add_argument("--out", default=None, help="default: <family>.png")
+    parser.add_argument("--out", default=None, help="default: <family>.png (.gif with --checkpoint)")
+    parser.add_argument("--checkpoint", default=None,
+                        help="animate this checkpoint's actor on the instance")
+    parser.add_argument("--frames", type=int, default=None, help="at most this many frames")
+    parser.add_argument("--sample", action="store_true", help="sampled, not greedy, actions")
     parser.add_argument("options", nargs="*", help="generator options as key=value")
     args = parser.parse_intermixed_args(argv)
     options = dict(o.split("=", 1) for o in args.options)
     options = {k: yaml.safe_load(v) for k, v in options.items()}
     inst = generate(args.family, args.agents, seed=args.seed, size=args.size, **options)
+    if args.checkpoint is not None:
+        out = args.out or f"{args.family}.gif"
+        frames = _animate_checkpoint(args, inst, options, out)
+        print(f"{out} ({frames} frames)")
+        return
     out = args.out or f"{args.family}.png"
     render_map_instance(inst, out, title=f"{inst.name} ({inst.height}x{inst.width})")
     print(out)
+
+
+def _animate_checkpoint(args, inst, options, out) -> int:
+    """The GIF of ``--checkpoint``'s actor on ``inst`` under the checkpoint's env rules."""
+    from ucmar.envs.pogema import PogemaEnv
+
+    trained, policy = _load_policy(args.checkpoint)
+    e = trained.env
+    env = PogemaEnv(args.family, inst.num_agents, size=args.size, seed=args.seed,
+                    max_steps=e.max_steps, on_target=e.on_target,
+                    collision_system=e.collision_system, obs_radius=e.obs_radius,
+                    batch_size=1, split="eval", **options)
+    env.core.fix_instances([inst])
+    frames = min(args.frames or MAX_FRAMES, e.max_steps + 1)
+    return animate_policy(policy, env, out, greedy=not args.sample, seed=args.seed,
+                          max_frames=frames, title=f"{trained.comm.name} on {inst.name}")
+
+
+def _load_policy(path):
+    """``(config, policy)`` of a training checkpoint (weights loaded, eval mode).
+
+    (Not :func:`ucmar.evaluate.load_for_evaluation`: ucmar.evaluate imports the pipeline,
+    which imports this module.)"""
+    from ucmar.config import to_dataclass
+    from ucmar.strategies import build_policy
+    from ucmar.training.checkpoint import CheckpointError, load_checkpoint
+
+    ckpt = load_checkpoint(path)
+    if not isinstance(ckpt.get("config"), dict) or "policy" not in ckpt:
+        raise CheckpointError(f"{str(path)!r} holds no experiment config and policy weights")
+    cfg = to_dataclass(ckpt["config"])
+    policy = build_policy(cfg.comm, cfg.model, 2 * cfg.env.obs_radius + 1)
+    policy.load_state_dict(ckpt["policy"])
+    return cfg, policy.eval()
 
 
 if __name__ == "__main__":

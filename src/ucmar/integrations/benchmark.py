@@ -408,24 +408,25 @@ def write_outputs(out: Path, rows: list[dict], summary: dict, meta: dict) -> Non
     (out / BENCHMARK_SUMMARY).write_text(json.dumps(strict, indent=2))
 
 
-def evaluate_benchmark(checkpoint: str | Path, path: str | Path, *,
+def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
                        agents: list[int] | None = None, maps: int | None = None,
                        references: bool = False, num_envs: int = 8, greedy: bool = False,
                        seed: int | None = None, out: str | Path | None = None) -> dict:
     """Run a checkpoint's actor (and optionally A* and uniform random) on a benchmark file.
 
-    Writes :data:`BENCHMARK_CSV`, :data:`BENCHMARK_SUMMARY` and :data:`BENCHMARK_TABLE` to
-    ``out`` (default ``<checkpoint's folder>/benchmark/<file stem>/``); returns the
-    summary with ``"rows"`` and ``"out"``.
+    ``load`` is :func:`ucmar.evaluate.load_for_evaluation` (passed in, so that this module
+    does not import the CLI that calls it). Writes :data:`BENCHMARK_CSV`,
+    :data:`BENCHMARK_SUMMARY` and :data:`BENCHMARK_TABLE` to ``out`` (default
+    ``<checkpoint's folder>/benchmark/<file stem>/``); returns the summary with ``"rows"``
+    and ``"out"``.
     """
-    from ucmar.evaluate import IncompatibleCheckpointError, load_for_evaluation
     from ucmar.evaluation import AStarPolicy, UniformRandomPolicy
 
     spec = load_benchmark(path, agents, maps)
-    ckpt, trained, _, policy = load_for_evaluation(checkpoint, None, num_envs=num_envs)
+    ckpt, trained, _, policy = load(checkpoint, None, num_envs=num_envs)
     radius = trained.env.obs_radius
     if spec.obs_radius is not None and spec.obs_radius != radius:
-        raise IncompatibleCheckpointError(
+        raise BenchmarkFileError(
             f"{spec.path} asks for obs_radius={spec.obs_radius} but checkpoint "
             f"{str(checkpoint)!r} reads observations of radius {radius}")
     seed = trained.eval.seed if seed is None else seed
@@ -453,14 +454,15 @@ def _protocol(env: EnvConfig) -> dict:
             "collision_system": env.collision_system, "obs_radius": env.obs_radius}
 
 
-def main(c: dict) -> float:
+def main(c: dict, load) -> float:
     """The ``benchmark=PATH`` branch of ``python -m ucmar.evaluate`` (``c``: its resolved
-    config as a dict). Prints the summary table; exits 2 on a bad file or checkpoint."""
+    config as a dict; ``load``: its checkpoint loader, see :func:`evaluate_benchmark`).
+    Prints the summary table; exits 2 on a bad file or checkpoint."""
     from ucmar.config import ConfigError
     from ucmar.training.checkpoint import CheckpointError
 
     try:
-        s = evaluate_benchmark(c["checkpoint"], c["benchmark"],
+        s = evaluate_benchmark(c["checkpoint"], c["benchmark"], load,
                                agents=c.get("benchmark_agents"), maps=c.get("benchmark_maps"),
                                references=c.get("references", False),
                                num_envs=c["eval"]["num_envs"], greedy=c["eval"]["greedy"],
