@@ -30,8 +30,9 @@ Inactive (finished) agents are drawn faded.
 
 ``record_episode(env, policy, max_frames)`` runs one episode of a TorchRL policy on a
 :class:`~ucmar.envs.PogemaEnv` (a single instance, ``batch_size=1``) and returns an
-:class:`EpisodeTrace`; ``animate_episode(trace, path)`` writes the GIF with matplotlib's
-``PillowWriter`` (Pillow is a dependency of matplotlib, so it is always there);
+:class:`EpisodeTrace`; ``animate_episode(trace, path)`` writes the GIF with Pillow (a dependency of
+matplotlib, so it is always there), drawing the map once and only the moving artists per
+frame;
 ``animate_policy(policy, env, path)`` does both for a trained policy in execution mode. Frames are
 bounded by ``max_frames`` (default :data:`MAX_FRAMES`) so the file stays small and quick.
 """
@@ -44,12 +45,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from matplotlib import colormaps
-from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
+from PIL import Image
 
 from ucmar import keys
 
@@ -264,23 +265,34 @@ def animate_episode(trace: EpisodeTrace, path: str | os.PathLike, *, fps: int = 
                       color="black", zorder=7,
                       bbox=dict(facecolor="white", alpha=0.7, edgecolor="none", pad=1.0))
 
-    def draw(f: int):
+    artists = [*paths, *bodies, *rings, heard, caption]
+    for artist in artists:
+        artist.set_animated(True)  # drawn per frame over a background rendered once
+    fig.set_dpi(dpi)
+    canvas = fig.canvas
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for f in range(trace.num_frames):
         pos = trace.positions[f]
         for i in range(n):
-            rows, cols = trace.positions[: f + 1, i, 0], trace.positions[: f + 1, i, 1]
-            paths[i].set_data(cols, rows)
-            bodies[i].center = (pos[i, 1], pos[i, 0])
+            paths[i].set_data(trace.positions[: f + 1, i, 1], trace.positions[: f + 1, i, 0])
+            bodies[i].center = rings[i].center = (pos[i, 1], pos[i, 0])
             bodies[i].set_alpha(1.0 if trace.active[f, i] else 0.25)
-            rings[i].center = (pos[i, 1], pos[i, 0])
             rings[i].set_visible(bool(trace.gate[f, i]))
-        pairs = trace.links[f]
-        heard.set_segments([[(pos[r, 1], pos[r, 0]), (pos[s, 1], pos[s, 0])] for r, s in pairs])
+        heard.set_segments([[(pos[r, 1], pos[r, 0]), (pos[s, 1], pos[s, 0])]
+                            for r, s in trace.links[f]])
         caption.set_text(f"step {f}/{trace.num_frames - 1}  gates open "
                          f"{int(trace.gate[f].sum())}/{int(trace.active[f].sum())}")
-        return [*paths, *bodies, *rings, heard, caption]
-
-    anim = FuncAnimation(fig, draw, frames=trace.num_frames, blit=False)
-    anim.save(os.fspath(path), writer=PillowWriter(fps=fps), dpi=dpi)
+        canvas.restore_region(background)
+        for artist in artists:
+            ax.draw_artist(artist)
+        rgb = Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3])
+        # one palette for all frames, from the first (every colour is in it): fast, no flicker
+        images.append(rgb.quantize(64, method=Image.Quantize.FASTOCTREE) if not images
+                      else rgb.quantize(palette=images[0], dither=Image.Dither.NONE))
+    images[0].save(os.fspath(path), format="GIF", save_all=True, append_images=images[1:],
+                   duration=int(1000 / fps), loop=0)
     return trace.num_frames
 
 
