@@ -9,7 +9,11 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from ucmar import keys
 from ucmar.envs import PogemaEnv
 from ucmar.envs.maps import generate
+from ucmar.evaluation import with_policy_transforms
+from ucmar.modules import hard_gates
 from ucmar.integrations.pogema import ObservationTypeError, PogemaAgent, observations_to_arrays
+
+from .conftest import tiny_parts
 
 R, N, T = 3, 6, 12
 
@@ -18,12 +22,13 @@ def instance(seed=4):
     return generate("random", N, seed=seed, size=8, density=0.15)
 
 
-def ucmar_actions(actor_path, inst, on_target, collision_system):
+def ucmar_actions(actor_path, inst, on_target, collision_system, core=None):
     """(T, N) greedy actions of ucmar's evaluation path (env + pickled actor)."""
     env = PogemaEnv("random", N, size=8, max_steps=T, on_target=on_target,
                     collision_system=collision_system, obs_radius=R, batch_size=1,
                     split="eval", density=0.15)
     env.core.fix_instances([inst])
+    env = with_policy_transforms(env, core)
     actor = torch.load(actor_path, weights_only=False)
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         rollout = env.rollout(T, actor, break_when_any_done=True)
@@ -67,6 +72,20 @@ def test_same_greedy_actions_as_ucmar_evaluation(exported, strategy, file, on_ta
     else:
         assert np.array_equal(got, want)
     assert agent.last_gate.shape == (N,)
+
+
+def test_recurrent_policy_pt_carries_its_state_as_ucmar_evaluation_does(tmp_path):
+    parts = tiny_parts("ic3net", recurrent="gru")
+    with hard_gates(parts.gate):
+        torch.save(parts.actor, tmp_path / "policy.pt")
+    inst = instance()
+    want = ucmar_actions(tmp_path / "policy.pt", inst, "nothing", "priority", core=parts.core)
+    agent = PogemaAgent.load(tmp_path / "policy.pt", greedy=True)
+    assert np.array_equal(pogema_actions(agent, inst, "nothing", "priority"), want)
+    # the state matters: an agent that forgets it every step acts differently
+    forgetful = PogemaAgent.load(tmp_path / "policy.pt", greedy=True)
+    forgetful.act = lambda obs, act=forgetful.act: (forgetful.reset_states(), act(obs))[1]
+    assert not np.array_equal(pogema_actions(forgetful, inst, "nothing", "priority"), want)
 
 
 def test_observation_conversion_reproduces_pogema_default_observation():
