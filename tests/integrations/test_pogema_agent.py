@@ -10,8 +10,8 @@ from ucmar import keys
 from ucmar.envs import PogemaEnv
 from ucmar.envs.maps import generate
 from ucmar.evaluation import with_policy_transforms
-from ucmar.modules import hard_gates
 from ucmar.integrations.pogema import ObservationTypeError, PogemaAgent, observations_to_arrays
+from ucmar.modules import hard_gates
 
 from .conftest import tiny_parts
 
