@@ -10,7 +10,6 @@ from ucmar.modules import (
     RecurrentCore,
     ResidualQuantileCritic,
     build_actor,
-    replay_stochastic,
 )
 from ucmar.strategies import STRATEGIES, build_strategy
 
@@ -120,11 +119,12 @@ def test_stochastic_gates_replay_collected_forward(name, agent_td):
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         batch = parts.actor(agent_td(batch=(4,), n=16, seed=2))
     action, log_prob = batch.get(keys.ACTION), batch.get(keys.SAMPLE_LOG_PROB)
-    with replay_stochastic():
-        dist = parts.actor.get_dist(batch.clone())
+    stored = batch.clone()  # a stored transition holds its outcome
+    stored.set(("next", *keys.REWARD), torch.zeros(*action.shape, 1))
+    dist = parts.actor.get_dist(stored)
     assert torch.allclose(dist.log_prob(action), log_prob, atol=1e-5)
     torch.manual_seed(123)
-    fresh = parts.actor.get_dist(batch.clone())  # without replay the gates are redrawn
+    fresh = parts.actor.get_dist(batch.clone())  # a policy input: the gates are redrawn
     assert not torch.allclose(fresh.log_prob(action), log_prob, atol=1e-5)
 
 
@@ -186,3 +186,29 @@ def test_mlp_encoder_option_builds_an_actor_of_the_same_interface(agent_td):
     assert n_params == (3 * 11 * 11) * 16 + 16 + 16 * 16 + 16  # two Linear layers
     with pytest.raises(ValueError, match="'rnn'.*cnn"):
         ObservationEncoder(kind="rnn")
+
+
+@pytest.mark.parametrize("name", ["random", "ic3net"])
+def test_a_stock_clip_ppo_loss_replays_the_stochastic_gates(name, toy_env_cls):
+    """Replay is in the data: TorchRL's own ClipPPOLoss (which knows nothing of ucmar's gates)
+    recomputes the collected forward pass, so every ratio on the rollout's own data is 1."""
+    from torchrl.objectives import ClipPPOLoss
+
+    torch.manual_seed(0)
+    parts = build_strategy(name, **SMALL, **({"radius": None} if name == "random" else {}))
+    env = toy_env_cls(n_agents=4, max_steps=4)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        rollout = env.rollout(6, parts.actor, break_when_any_done=False)
+    assert rollout.get(keys.GATE).std() > 0  # the gates were drawn, not constant
+    rollout.set(keys.ADVANTAGE, torch.ones(*rollout.get(keys.ACTION).shape, 1))
+    loss = ClipPPOLoss(parts.actor, critic_network=None, critic_coeff=None)
+    loss.set_keys(advantage=keys.ADVANTAGE)
+    torch.manual_seed(1)  # another random stream than the collection's
+    out = loss(rollout)
+    # 1 up to float32 round-off of the batched matmuls (1 ulp = 1.2e-7)
+    assert out["max_ratio"].item() == pytest.approx(1.0, abs=1e-6)
+    assert out["mean_ratio"].item() == pytest.approx(1.0, abs=1e-6)
+    assert out["clip_fraction"].item() == 0.0
+    # without the step's outcome the rows are policy inputs: the gates are redrawn
+    redrawn = loss(rollout.exclude("next"))
+    assert abs(redrawn["max_ratio"].item() - 1.0) > 1e-5

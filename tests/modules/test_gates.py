@@ -1,5 +1,4 @@
 import math
-import warnings
 
 import pytest
 import torch
@@ -13,8 +12,6 @@ from ucmar.modules import (
     RandomGate,
     StudentGate,
     execution_mode,
-    replay_enabled,
-    replay_stochastic,
 )
 from ucmar.strategies import build_strategy
 
@@ -25,6 +22,13 @@ def z_td(z, active=None):
     if active is not None:
         fields["active"] = active
     return TensorDict({"agents": TensorDict(fields, list(lead))}, list(lead[:-1]))
+
+
+def as_transition(td):
+    """``td`` as a stored transition: it holds the step's outcome, ("next", reward)."""
+    out = td.clone()
+    out.set(("next", *keys.REWARD), torch.zeros(*td.get(keys.Z_OBS).shape[:-1], 1))
+    return out
 
 
 def constant_student(bias, threshold=0.5, hard=None):
@@ -148,31 +152,18 @@ def test_random_gate_samples_and_replays():
     assert torch.equal(collected.get(keys.GATE_WEIGHT), sample)
     assert collected.get(keys.GATE_PROB).eq(0.5).all()
     torch.manual_seed(1)
-    assert not torch.equal(gate(collected.clone()).get(keys.GATE), sample)  # no replay: resample
-    with replay_stochastic():
-        for seed in (2, 3):
-            torch.manual_seed(seed)
-            assert torch.equal(gate(collected.clone()).get(keys.GATE), sample)
+    # a policy input (step_mdp carries the previous step's gate over): a fresh draw
+    assert not torch.equal(gate(collected.clone()).get(keys.GATE), sample)
+    for seed in (2, 3):  # a stored transition: its own draw, whatever the random stream
+        torch.manual_seed(seed)
+        assert torch.equal(gate(as_transition(collected)).get(keys.GATE), sample)
     with pytest.raises(ValueError):
         RandomGate(1.5)
 
 
-def test_replay_without_stored_gate_warns_and_samples():
-    with replay_stochastic(), warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        td = RandomGate(1.0)(z_td(torch.randn(3, 4)))
+def test_stored_transition_without_a_gate_draws_one():
+    td = RandomGate(1.0)(as_transition(z_td(torch.randn(3, 4))))
     assert td.get(keys.GATE).eq(1).all()
-    assert any("replay" in str(w.message) for w in caught)
-
-
-def test_replay_context_nests_and_restores():
-    assert not replay_enabled()
-    with replay_stochastic():
-        assert replay_enabled()
-        with replay_stochastic(False):
-            assert not replay_enabled()
-        assert replay_enabled()
-    assert not replay_enabled()
 
 
 def set_ic3net(gate, weight, bias):
@@ -203,8 +194,7 @@ def test_ic3net_gate_log_prob_and_replay_recomputes_with_current_params():
     assert lp[0, 2].item() == 0.0
     # new parameters, replayed: same gates, log-prob of the stored gates under the new logit
     set_ic3net(gate, [0.0, 0.0], 1.5)
-    with replay_stochastic():
-        replayed = gate(collected.clone())
+    replayed = gate(as_transition(collected))
     assert torch.equal(replayed.get(keys.GATE), g)
     p_open = 1 / (1 + math.exp(-1.5))
     expected = [math.log(p_open) if g[0, i].item() == 1 else math.log(1 - p_open) for i in range(2)]

@@ -1,6 +1,12 @@
-"""ucmar's loss terms: the gate teacher (Eq. 24-31, 38) and the quantile critic loss (Eq. 37)."""
+"""ucmar's loss: :class:`UcmarLoss` (Eq. 36, a TorchRL ``ClipPPOLoss``), its value estimator,
+the gate teacher (Eq. 24-31, 38) and the quantile critic loss (Eq. 37)."""
 
-from ucmar.losses.quantile import quantile_huber_loss, quantile_midpoints
+from ucmar.losses.objective import UcmarLoss
+from ucmar.losses.quantile import (
+    quantile_huber_elementwise,
+    quantile_huber_loss,
+    quantile_midpoints,
+)
 from ucmar.losses.teacher import (
     TARGETS,
     TeacherGateLoss,
@@ -10,14 +16,18 @@ from ucmar.losses.teacher import (
     gate_targets,
     top2_entropy,
 )
+from ucmar.losses.value import OnePassGAE
 
 __all__ = [
+    "OnePassGAE",
     "TARGETS",
     "TeacherGateLoss",
+    "UcmarLoss",
     "communication_cost",
     "entropy_reduction",
     "gate_loss",
     "gate_targets",
+    "quantile_huber_elementwise",
     "quantile_huber_loss",
     "quantile_midpoints",
     "top2_entropy",

@@ -1,122 +1,246 @@
-"""The full training objective (paper Eq. 36) as one TorchRL ``LossModule``.
+"""The full training objective (paper Eq. 36) as a TorchRL :class:`ClipPPOLoss`.
 
 ``L = L_actor + beta_v L_critic + beta_g L_gate + beta_c L_comm - beta_e H(pi)``
 
-- ``L_actor``: MAPPO's clipped surrogate (shared parameters, per-agent advantages), with
-  the PPO ratio over the joint stochastic decision of the agent: its action and, for
-  IC3Net, its gate action (``log pi(a) + log pi_g(g)``).
-- ``L_critic``: the quantile Huber loss (Eq. 37) of ``Q_wc`` against the lambda-returns.
+- ``L_actor``: MAPPO's clipped surrogate (shared parameters, per-agent advantages), computed
+  by :class:`~torchrl.objectives.ClipPPOLoss` itself, with the PPO ratio over the joint
+  stochastic decision of the agent: its action and, for IC3Net, its gate action
+  (``log pi(a) + log pi_g(g)``).
+- ``L_critic``: the quantile Huber loss (Eq. 37) of ``Q_wc`` against the lambda-returns
+  (:meth:`UcmarLoss.loss_critic`).
 - ``L_gate``, ``L_comm``: the teacher's gate loss (Eq. 31) and the mean soft gate (Eq. 38),
-  for strategies with a student gate.
+  for strategies with a student gate (:meth:`UcmarLoss.loss_gate`).
 - ``H(pi)``: the policy entropy.
 
 Every term is averaged over the agents that were active at that step (finished agents are
-padding). One actor forward serves all terms: the actor fills ``z_obs``, ``message``,
-``gate_prob``, ``z_fuse`` and ``logits`` into the minibatch, and the critic and teacher
-read them. Stochastic gates are replayed from the rollout (``replay_stochastic``);
-deterministic ones (the student gate) are recomputed.
-
-Why not a ``ClipPPOLoss`` subclass: ClipPPOLoss runs actor and critic as two separate
-networks on the input, while here the critic reads the actor's representation (Eq. 33) and
-the teacher reads its message, so the three share one forward pass; and the IC3Net gate's
-log-probability must join the action's in the ratio. The clipped surrogate itself is the
-textbook one.
+padding): the loss's ``loss_mask_key`` is the active mask, so TorchRL's own reduction drops
+them. One actor forward serves all terms (the shared-trunk pattern of ClipPPOLoss's
+docstring, with the critic reading the actor's output): the actor fills ``z_obs``,
+``message``, ``gate_prob``, ``z_fuse`` and ``logits`` into the minibatch, and the critic
+(Eq. 33) and the teacher read them. Stochastic gates replay the draw stored in the
+minibatch (``gate_sampled``, see :mod:`ucmar.modules.gates`); deterministic ones (the
+student gate) are recomputed.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.objectives import LossModule
+from tensordict.utils import NestedKey
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.utils import ValueEstimators, default_value_kwargs
 
 from ucmar import keys
-from ucmar.losses.quantile import quantile_huber_loss
-from ucmar.modules import replay_stochastic
+from ucmar.losses.quantile import quantile_huber_elementwise
+from ucmar.losses.value import OnePassGAE
+from ucmar.masking import masked_mean
+
+VALUE_ESTIMATORS = (ValueEstimators.GAE, ValueEstimators.MAGAE)
+_UNMASKED_DIAGNOSTICS = ("ESS", "max_ratio", "mean_ratio")
 
 
-def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean of ``x`` over the True entries of ``mask`` (same shape); 0 if none."""
-    mask = mask.to(x.dtype)
-    return (x * mask).sum() / mask.sum().clamp_min(1.0)
+@dataclass
+class _ActorPass:
+    """The minibatch after the actor's one forward pass, with its log-ratio and policy."""
+
+    tensordict: TensorDictBase
+    log_weight: torch.Tensor  # (M, N, 1): log pi_theta - log pi_old of (action, gate)
+    dist: torch.distributions.Distribution
 
 
-class UcmarLoss(LossModule):
-    """Eq. 36 on a minibatch of transitions.
+class UcmarLoss(ClipPPOLoss):
+    """Eq. 36 on a minibatch of transitions ``(M,)`` with agents on the last batch dim.
 
-    Keys read: the actor's inputs, ``("agents", "action")``, the rollout's
-    ``("agents", "sample_log_prob")`` (and ``gate_log_prob`` for IC3Net),
-    ``("agents", "advantage")`` and ``("agents", "value_target")`` ``(M, N, 1)`` from
-    :func:`ucmar.training.advantages.compute_advantages`, ``("agents", "active")``.
+    What it overrides of :class:`~torchrl.objectives.ClipPPOLoss`, and why:
+
+    - :meth:`_log_weight`: the joint log-probability. The rollout's ``sample_log_prob``
+      plus the stored ``gate_log_prob`` are the behaviour log-prob, the recomputed ones the
+      current log-prob; the parent then clips the ratio of the two. It also keeps the
+      minibatch the actor filled, which the teacher term reads (the parent clones its input,
+      so that one forward pass is otherwise out of reach).
+    - :meth:`loss_critic`: the quantile Huber loss (Eq. 37) in place of the parent's
+      ``smooth_l1`` of one value, per agent-step so that the parent's masked reduction
+      applies.
+    - :meth:`_maybe_normalize_advantage`: the standardisation runs over the *active*
+      agent-steps of the minibatch (the parent's would include the padding).
+    - :meth:`make_value_estimator`: GAE and MAGAE build :class:`OnePassGAE` (one critic pass
+      per rollout) over ``value_network`` (``trunk -> critic``).
+    - :meth:`forward`: the parent's forward, plus the teacher's terms; its diagnostics
+      restated over the active agents (``ESS``, ``max_ratio``, ``mean_ratio``, which include
+      the padding, are left out).
+
+    Keys (``set_keys``): the parent's ``advantage``, ``value_target``, ``value``,
+    ``sample_log_prob``, ``action``, ``reward``, ``done``, ``terminated`` (defaults from
+    :mod:`ucmar.keys`), plus ``gate_log_prob``, ``active``, ``quantiles``,
+    ``value_uncertainty``, ``gate_prob``. ``advantage`` and ``value_target`` are
+    ``(M, N, 1)``, written by :attr:`value_estimator` on the rollout.
 
     Returns a TensorDict with ``loss_objective``, ``loss_critic``, ``loss_entropy``,
-    ``loss_gate``, ``loss_comm`` (each already weighted; their sum is the loss) and
+    ``loss_gate``, ``loss_comm`` (each already weighted; :meth:`total` sums them) and
     detached diagnostics (``entropy``, ``clip_fraction``, ``kl_approx``,
-    ``entropy_reduction``, ``gate_prob``, ``value_uncertainty``).
+    ``value_uncertainty``, ``gate_prob``, and for the teacher ``entropy_reduction``,
+    ``gate_target``), each a mean over the active agent-steps.
 
     Args:
-        policy: a :class:`ucmar.strategies.Policy`.
+        policy: a :class:`ucmar.strategies.Policy` (``actor``, ``critic``, ``value``,
+            ``teacher``).
         clip_epsilon: PPO clip range.
         beta_v, beta_g, beta_c, beta_e: the weights of Eq. 36.
         kappa: quantile Huber threshold.
         normalize_advantage: standardise advantages over the active agents of the minibatch.
+
+    Examples:
+        >>> loss = UcmarLoss(policy, clip_epsilon=0.2)
+        >>> loss.make_value_estimator(gamma=0.99, lmbda=0.95)
+        >>> loss.value_estimator(rollout)  # (B, T) rollout: advantage, value_target
+        >>> losses = loss(rollout.exclude("next").reshape(-1))
+        >>> UcmarLoss.total(losses).backward()
     """
+
+    @dataclass
+    class _AcceptedKeys(ClipPPOLoss._AcceptedKeys):
+        """Every tensordict key the loss reads; change any with ``set_keys(name=key)``."""
+
+        advantage: NestedKey = keys.ADVANTAGE
+        value_target: NestedKey = keys.VALUE_TARGET
+        value: NestedKey = keys.STATE_VALUE
+        sample_log_prob: NestedKey = keys.SAMPLE_LOG_PROB
+        action: NestedKey = keys.ACTION
+        reward: NestedKey = keys.REWARD
+        done: NestedKey = keys.DONE
+        terminated: NestedKey = keys.TERMINATED
+        gate_log_prob: NestedKey = keys.GATE_LOG_PROB
+        active: NestedKey = keys.ACTIVE
+        quantiles: NestedKey = keys.QUANTILES
+        value_uncertainty: NestedKey = keys.VALUE_UNCERTAINTY
+        gate_prob: NestedKey = keys.GATE_PROB
+
+    default_keys = _AcceptedKeys
+    default_value_estimator = ValueEstimators.MAGAE
 
     def __init__(self, policy, *, clip_epsilon=0.2, beta_v=0.5, beta_g=1.0, beta_c=0.0,
                  beta_e=0.01, kappa=1.0, normalize_advantage=True):
-        super().__init__()
-        self.policy = policy
-        self.clip_epsilon = clip_epsilon
-        self.beta_v, self.beta_g, self.beta_c, self.beta_e = beta_v, beta_g, beta_c, beta_e
+        super().__init__(
+            policy.actor, policy.critic, clip_epsilon=clip_epsilon, entropy_coeff=beta_e,
+            critic_coeff=beta_v, normalize_advantage=normalize_advantage, functional=False,
+            log_explained_variance=False,
+        )
+        self.value_network = policy.value
+        self.teacher = policy.teacher
+        self.beta_v, self.beta_g, self.beta_c = beta_v, beta_g, beta_c
         self.kappa = kappa
-        self.normalize_advantage = normalize_advantage
+        self._actor_pass: _ActorPass | None = None
+
+    def _loss_mask_keys(self) -> tuple[NestedKey, ...]:
+        """The active mask: TorchRL's reduction averages every term over active agents."""
+        return (self.tensor_keys.active,)
+
+    # --- the PPO ratio over (action, gate) ---------------------------------------------
+    def _log_weight(self, tensordict: TensorDictBase, adv_shape: torch.Size):
+        # the behaviour log-prob of the joint decision, a constant (detached: a rollout
+        # collected outside no_grad stores it with a graph)
+        behaviour = tensordict.get(self.tensor_keys.sample_log_prob)
+        stored_gate_lp = tensordict.get(self.tensor_keys.gate_log_prob, None)
+        if stored_gate_lp is not None:
+            behaviour = behaviour + stored_gate_lp
+        tensordict.set(self.tensor_keys.sample_log_prob, behaviour.detach())
+        out = super()._log_weight(tensordict, adv_shape)
+        # the actor wrote z_obs ... logits into ``tensordict``: the teacher reads that pass
+        self._actor_pass = _ActorPass(tensordict, log_weight=out[0], dist=out[1])
+        return out
+
+    def _get_cur_log_prob(self, tensordict: TensorDictBase, params=None):
+        log_prob, dist, is_composite = super()._get_cur_log_prob(tensordict, params)
+        gate_lp = tensordict.get(self.tensor_keys.gate_log_prob, None)  # recomputed by the gate
+        if gate_lp is not None:
+            log_prob = log_prob + gate_lp
+        return log_prob, dist, is_composite
+
+    def _maybe_normalize_advantage(self, advantage: torch.Tensor, tensordict: TensorDictBase,
+                                   *, update_norm: bool) -> torch.Tensor:
+        if not self.normalize_advantage:
+            return advantage
+        mask = tensordict.get(self.tensor_keys.active).unsqueeze(-1)
+        mean = masked_mean(advantage, mask)
+        std = masked_mean((advantage - mean) ** 2, mask).sqrt()
+        return (advantage - mean) / (std + 1e-8)
+
+    # --- the critic: quantile Huber (Eq. 37) on the actor's representation ---------------
+    def loss_critic(self, tensordict: TensorDictBase):
+        """``beta_v`` times the per-agent-step quantile Huber loss ``(M, N, 1)`` (mean over
+        the K quantiles); the parent averages it over the active agents. The critic reads
+        ``z_obs`` / ``z_fuse`` that the actor wrote into ``tensordict``."""
+        self.critic_network(tensordict)
+        loss = quantile_huber_elementwise(tensordict.get(self.tensor_keys.quantiles),
+                                          tensordict.get(self.tensor_keys.value_target),
+                                          kappa=self.kappa)
+        return self.critic_coeff * loss.unsqueeze(-1), None, None
+
+    # --- the teacher: its own term ---------------------------------------------------------
+    def loss_gate(self, tensordict: TensorDictBase) -> TensorDict:
+        """``beta_g L_gate`` and ``beta_c L_comm`` (Eq. 31, 38) and the teacher's statistics,
+        on the actor-filled ``tensordict``; empty without a teacher."""
+        if self.teacher is None:
+            return TensorDict({}, batch_size=[])
+        teacher = self.teacher(tensordict)
+        return TensorDict({
+            "loss_gate": self.beta_g * teacher.get("loss_gate"),
+            "loss_comm": self.beta_c * teacher.get("loss_comm"),
+            "entropy_reduction": teacher.get("entropy_reduction").detach(),
+            "gate_target": teacher.get("gate_target").detach(),
+        }, batch_size=[])
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        td = tensordict.clone(False)  # the forward writes into it; keep the caller's intact
-        mask = td.get(keys.ACTIVE)
-        old_log_prob = td.get(keys.SAMPLE_LOG_PROB)
-        if keys.GATE_LOG_PROB in td.keys(True):
-            old_log_prob = old_log_prob + td.get(keys.GATE_LOG_PROB)
-        advantage = td.get(keys.ADVANTAGE).squeeze(-1)
-        if self.normalize_advantage:
-            mean = masked_mean(advantage, mask)
-            std = masked_mean((advantage - mean) ** 2, mask).sqrt()
-            advantage = (advantage - mean) / (std + 1e-8)
+        out = super().forward(tensordict)
+        actor_pass, self._actor_pass = self._actor_pass, None
+        filled = actor_pass.tensordict
+        if not self._has_critic:  # beta_v = 0: no critic term, the diagnostics still need it
+            self.critic_network(filled)
+            out.set("loss_critic", torch.zeros((), device=out.device))
+        # ESS and the ratio extremes run over the padding too (and ESS per agent): not kept
+        out = out.exclude(*_UNMASKED_DIAGNOSTICS)
+        out.update(self._active_diagnostics(actor_pass))
+        out.update(self.loss_gate(filled))
+        return out
 
-        with replay_stochastic():
-            dist = self.policy.actor.get_dist(td)  # fills z_obs ... logits into td
-        log_prob = dist.log_prob(td.get(keys.ACTION))
-        if keys.GATE_LOG_PROB in td.keys(True):
-            log_prob = log_prob + td.get(keys.GATE_LOG_PROB)
-        log_ratio = log_prob - old_log_prob
+    @torch.no_grad()
+    def _active_diagnostics(self, actor_pass: _ActorPass) -> dict[str, torch.Tensor]:
+        """The parent's ``entropy``, ``clip_fraction``, ``kl_approx`` run over every
+        agent-step, padding included: restated over the active ones (``kl_approx`` as the
+        ``(r - 1) - log r`` estimator)."""
+        filled = actor_pass.tensordict
+        mask = filled.get(self.tensor_keys.active)
+        log_ratio = actor_pass.log_weight.squeeze(-1)
         ratio = log_ratio.exp()
-        clipped = ratio.clamp(1.0 - self.clip_epsilon, 1.0 + self.clip_epsilon)
-        surrogate = torch.minimum(ratio * advantage, clipped * advantage)
-        entropy = dist.entropy()
-
-        self.policy.critic(td)
-        loss_critic = quantile_huber_loss(td.get(keys.QUANTILES), td.get(keys.VALUE_TARGET),
-                                          kappa=self.kappa, mask=mask)
-        out = {
-            "loss_objective": -masked_mean(surrogate, mask),
-            "loss_critic": self.beta_v * loss_critic,
-            "loss_entropy": -self.beta_e * masked_mean(entropy, mask),
-        }
-        diagnostics = {
-            "entropy": masked_mean(entropy, mask),
-            "clip_fraction": masked_mean(((ratio - 1.0).abs() > self.clip_epsilon).float(), mask),
+        clipped = log_ratio.clamp(*self._clip_bounds) != log_ratio
+        return {
+            "entropy": masked_mean(actor_pass.dist.entropy(), mask),
+            "clip_fraction": masked_mean(clipped.to(ratio.dtype), mask),
             "kl_approx": masked_mean((ratio - 1.0) - log_ratio, mask),
-            "value_uncertainty": masked_mean(td.get(keys.VALUE_UNCERTAINTY).squeeze(-1), mask),
-            "gate_prob": masked_mean(td.get(keys.GATE_PROB).squeeze(-1), mask),
+            "value_uncertainty": masked_mean(
+                filled.get(self.tensor_keys.value_uncertainty).squeeze(-1), mask),
+            "gate_prob": masked_mean(filled.get(self.tensor_keys.gate_prob).squeeze(-1), mask),
         }
-        if self.policy.teacher is not None:
-            teacher = self.policy.teacher(td)
-            out["loss_gate"] = self.beta_g * teacher.get("loss_gate")
-            out["loss_comm"] = self.beta_c * teacher.get("loss_comm")
-            diagnostics["entropy_reduction"] = teacher.get("entropy_reduction")
-            diagnostics["gate_target"] = teacher.get("gate_target")
-        result = TensorDict(out, batch_size=[])
-        result.update({k: v.detach() for k, v in diagnostics.items()})
-        return result
+
+    # --- the value estimator --------------------------------------------------------------
+    def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams):
+        """GAE on the per-agent ``V_wc``: :class:`OnePassGAE` over ``trunk -> critic``.
+
+        ``value_type`` is ``ValueEstimators.GAE`` or ``MAGAE`` (the same estimator here, the
+        rewards being per agent); ``hyperparams`` (``gamma``, ``lmbda``, ...) default to
+        TorchRL's :func:`~torchrl.objectives.utils.default_value_kwargs`.
+        """
+        value_type = self.default_value_estimator if value_type is None else value_type
+        if value_type not in VALUE_ESTIMATORS:
+            raise ValueError(f"value_type={value_type!r} is not supported by UcmarLoss; "
+                             f"expected one of {[v.name for v in VALUE_ESTIMATORS]}")
+        hp = {**default_value_kwargs(value_type), "differentiable": False, **hyperparams}
+        self._value_estimator = OnePassGAE(value_network=self.value_network, **hp)
+        self.value_type = value_type
+        self._forward_value_estimator_keys()
+        return self
 
     @staticmethod
     def total(losses: TensorDictBase) -> torch.Tensor:

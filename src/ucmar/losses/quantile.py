@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import torch
 
+from ucmar.masking import masked_mean
+
 
 def quantile_midpoints(n_quantiles: int, *, dtype=None, device=None) -> torch.Tensor:
     """``tau_k = (2k - 1) / (2K)`` for ``k = 1..K``, shape ``(K,)``."""
@@ -38,6 +40,26 @@ def quantile_huber_loss(
         A scalar tensor: ``(1 / (M K)) sum_{elements, k} rho_tau_k(u)`` (Eq. 37 averaged
         over the ``M`` selected elements).
     """
+    lead = quantiles.shape[:-1]
+    loss = _quantile_huber(quantiles, target, kappa)
+    if mask is None:
+        return loss.mean()
+    mask = mask.to(torch.bool)
+    if mask.shape == lead:
+        mask = mask.unsqueeze(-1)
+    return masked_mean(loss, mask)
+
+
+def quantile_huber_elementwise(
+    quantiles: torch.Tensor, target: torch.Tensor, kappa: float = 1.0
+) -> torch.Tensor:
+    """``(1 / K) sum_k rho_tau_k(u)`` per element, shape ``quantiles.shape[:-1]``: the
+    per-agent-step terms whose (masked) mean is :func:`quantile_huber_loss`."""
+    return _quantile_huber(quantiles, target, kappa).mean(-1)
+
+
+def _quantile_huber(quantiles: torch.Tensor, target: torch.Tensor, kappa: float) -> torch.Tensor:
+    """``rho_tau_k(u)`` ``(..., K)``; validates ``kappa`` and the target's shape."""
     if kappa < 0:
         raise ValueError(f"kappa must be >= 0, got kappa={kappa!r}")
     lead = quantiles.shape[:-1]
@@ -56,11 +78,4 @@ def quantile_huber_loss(
     else:
         huber = torch.where(abs_u <= kappa, 0.5 * u.pow(2), kappa * (abs_u - 0.5 * kappa))
         spread = huber / kappa
-    loss = (tau - (u.detach() < 0).to(u.dtype)).abs() * spread
-    if mask is None:
-        return loss.mean()
-    mask = mask.to(torch.bool)
-    if mask.shape == lead:
-        mask = mask.unsqueeze(-1)
-    weight = mask.expand_as(loss).to(loss.dtype)
-    return (loss * weight).sum() / weight.sum().clamp_min(1)
+    return (tau - (u.detach() < 0).to(u.dtype)).abs() * spread

@@ -15,6 +15,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from ucmar import keys
+from ucmar.masking import active_mask, masked_mean
 
 TARGETS = ("binary", "soft", "action_flip")
 
@@ -95,13 +96,6 @@ def gate_targets(
     return y
 
 
-def _masked_mean(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-    if mask is None:
-        return values.mean()
-    weight = mask.to(values.dtype).expand_as(values)
-    return (values * weight).sum() / weight.sum().clamp_min(1)
-
-
 def gate_loss(
     gate_prob: torch.Tensor,
     target: torch.Tensor,
@@ -133,12 +127,12 @@ def gate_loss(
         w_pos = total / (2 * n_pos.clamp_min(1))
         w_neg = total / (2 * n_neg.clamp_min(1))
         loss = loss * (positive * w_pos + (1 - positive) * w_neg)
-    return _masked_mean(loss, mask)
+    return masked_mean(loss, mask)
 
 
 def communication_cost(gate_prob: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
     """``L_comm`` (Eq. 38): the mean soft gate ``g_hat`` over the agents where ``mask`` is True."""
-    return _masked_mean(gate_prob, mask)
+    return masked_mean(gate_prob, mask)
 
 
 class TeacherGateLoss(TensorDictModuleBase):
@@ -216,11 +210,8 @@ class TeacherGateLoss(TensorDictModuleBase):
         self.class_balanced = class_balanced
 
     def _active(self, tensordict: TensorDictBase, lead: torch.Size) -> torch.Tensor:
-        active = tensordict.get(self.in_keys[4], None)
-        if active is None:
-            return torch.ones((*lead, 1), dtype=torch.bool, device=tensordict.device)
-        active = active.to(torch.bool)
-        return active if active.dim() == len(lead) + 1 else active.unsqueeze(-1)
+        """Bool ``(*B, N, 1)``; ``lead`` is ``(*B, N)``."""
+        return active_mask(tensordict, self.in_keys[4], lead).unsqueeze(-1)
 
     @torch.no_grad()
     def compute_targets(
@@ -272,8 +263,8 @@ class TeacherGateLoss(TensorDictModuleBase):
             {
                 "loss_gate": loss,
                 "loss_comm": communication_cost(gate_prob, valid),
-                "entropy_reduction": _masked_mean(dh, informative).detach(),
-                "gate_target": _masked_mean(y, valid).detach(),
+                "entropy_reduction": masked_mean(dh, informative).detach(),
+                "gate_target": masked_mean(y, valid).detach(),
             },
             batch_size=[],
         )

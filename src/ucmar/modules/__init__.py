@@ -16,8 +16,6 @@ from ucmar.modules.gates import (
     StudentGate,
     execution_mode,
     hard_gates,
-    replay_enabled,
-    replay_stochastic,
 )
 from ucmar.modules.heads import PolicyHead
 from ucmar.modules.messenger import (
@@ -54,6 +52,4 @@ __all__ = [
     "pairwise_distance",
     "quantile_mad",
     "quantile_range",
-    "replay_enabled",
-    "replay_stochastic",
 ]

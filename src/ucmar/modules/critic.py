@@ -11,7 +11,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from ucmar import keys
-from ucmar.modules.neighbours import active_mask
+from ucmar.masking import active_mask
 
 
 def quantile_range(quantiles: torch.Tensor) -> torch.Tensor:

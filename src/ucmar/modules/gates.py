@@ -1,4 +1,4 @@
-"""Communication gates (paper Eq. 19 and 21) and the baselines' gates, plus stochastic replay.
+"""Communication gates (paper Eq. 19 and 21) and the baselines' gates, with explicit replay.
 
 Every gate writes three ``(*B, N, 1)`` float entries:
 
@@ -12,22 +12,24 @@ communicate), ``gate_prob`` is left as computed (losses mask it with ``active``)
 Execution vs training. A gate with ``hard=None`` follows TorchRL's exploration type
 (:func:`torchrl.envs.utils.exploration_type`): ``DETERMINISTIC``, ``MODE``, ``MEAN`` and
 ``MEDIAN`` mean execution (hard); ``RANDOM`` or no exploration type at all mean training
-(soft). In torchrl 0.15 ``exploration_type()`` returns ``None`` outside any
-``set_exploration_type`` block, so a bare forward (as in a PPO loss) is a training forward;
-collectors run under ``RANDOM`` by default (training); evaluation should run under
-``set_exploration_type(ExplorationType.DETERMINISTIC)`` (execution).
+(soft). Collectors run under ``RANDOM`` by default (training); evaluation runs under
+``set_exploration_type(ExplorationType.DETERMINISTIC)`` (execution). Note that every TorchRL
+``LossModule.forward`` (``UcmarLoss`` and a stock ``ClipPPOLoss`` alike) runs under its
+``deterministic_sampling_mode``, ``DETERMINISTIC`` by default, so inside a loss a gate with
+``hard=None`` is in execution mode.
 
-Replay. Stochastic gates (:class:`RandomGate`, :class:`IC3NetGate`) sample a fresh gate on
-every call, except inside :func:`replay_stochastic`, where they reuse the ``gate`` already
-in the tensordict (the one stored in the rollout) so the loss recomputes the very forward
-pass that was collected. Replay is explicit and not "the key is present", because TorchRL's
-``step_mdp`` carries the previous step's entries over into the next step's input.
+Replay. A stochastic gate (:class:`RandomGate`, :class:`IC3NetGate`) stores its draw in the
+tensordict (``gate``). On a stored transition it reuses that draw instead of drawing, so any
+loss over the actor (a stock ``ClipPPOLoss`` too) recomputes the very forward pass that was
+collected. A stored transition is an input that holds the step's outcome,
+``("next", "agents", "reward")``, as every collected rollout (and a minibatch of it) does. A
+policy input never does: TorchRL's ``step_mdp`` builds it from the previous step's
+``"next"`` and drops that key, and so, although it carries the previous step's stale
+``gate`` over to the root, no gate replays it.
 """
 
 from __future__ import annotations
 
-import threading
-import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 
@@ -39,7 +41,7 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from ucmar import keys
-from ucmar.modules.neighbours import active_mask
+from ucmar.masking import active_mask
 
 _HARD_TYPES = (
     ExplorationType.DETERMINISTIC,
@@ -48,31 +50,7 @@ _HARD_TYPES = (
     ExplorationType.MEDIAN,
 )
 _GATE_KEYS = (keys.GATE_PROB, keys.GATE, keys.GATE_WEIGHT)
-_state = threading.local()
-
-
-@contextmanager
-def replay_stochastic(enabled: bool = True) -> Iterator[None]:
-    """Within this block, stochastic gates reuse the ``gate`` stored in their input.
-
-    Thread-local: a thread started inside the block does not inherit it. Nestable; the
-    previous setting comes back on exit.
-
-    Examples:
-        >>> with replay_stochastic():
-        ...     dist = actor.get_dist(batch)  # the rollout's gates, the current parameters
-    """
-    previous = replay_enabled()
-    _state.replay = bool(enabled)
-    try:
-        yield
-    finally:
-        _state.replay = previous
-
-
-def replay_enabled() -> bool:
-    """Whether :func:`replay_stochastic` is active in this thread."""
-    return getattr(_state, "replay", False)
+_TRANSITION = ("next", *keys.REWARD)  # present in a stored transition only
 
 
 @contextmanager
@@ -118,18 +96,17 @@ class _Gate(TensorDictModuleBase):
         tensordict.set(self.out_keys[2], weight * active)
         return tensordict
 
-    def _stored_gate(self, tensordict: TensorDictBase) -> torch.Tensor | None:
-        """The gate to replay, or None when not replaying."""
-        if not replay_enabled():
-            return None
+class _StochasticGate(_Gate):
+    """A gate that draws, and replays the stored draw of a stored transition (see the module
+    docstring). ``in_keys`` are ``(z_obs, active, transition)``: ``transition``, by default
+    ``("next", "agents", "reward")``, marks a stored transition."""
+
+    def _replayed(self, tensordict: TensorDictBase, draw) -> torch.Tensor:
+        """The stored ``gate`` on a stored transition, else ``draw()``."""
         stored = tensordict.get(self.out_keys[1], None)
-        if stored is None:
-            warnings.warn(
-                f"{type(self).__name__}: replay_stochastic() is on but {self.out_keys[1]} is "
-                "not in the input; sampling a fresh gate",
-                stacklevel=3,
-            )
-        return stored
+        if stored is not None and tensordict.get(self.in_keys[2], None) is not None:
+            return stored  # no draw: the random stream is untouched
+        return draw()
 
 
 class StudentGate(_Gate):
@@ -214,15 +191,15 @@ class ConstantGate(_Gate):
         return self._write(tensordict, prob, prob, prob, self._active(tensordict, z))
 
 
-class RandomGate(_Gate):
+class RandomGate(_StochasticGate):
     """A Bernoulli(p) gate, independent per agent and step (the random(p) baseline).
 
-    Samples in training and execution alike (the baseline communicates at rate p). Inside
-    :func:`replay_stochastic` it reuses the ``gate`` found in the input.
+    Samples in training and execution alike (the baseline communicates at rate p). A stored
+    transition gets its stored ``gate`` back.
 
     Keys:
         in: ``z_obs`` ``(*B, N, d)`` (for its shape), ``active`` bool ``(*B, N)``
-        (optional), and ``gate`` when replaying.
+        (optional), ``("next", "agents", "reward")`` and ``gate`` (replay, when present).
         out: ``gate_prob`` (= p), ``gate`` (the sample), ``gate_weight`` (= gate), each
         ``(*B, N, 1)``.
     """
@@ -231,7 +208,7 @@ class RandomGate(_Gate):
         self,
         p: float = 0.5,
         *,
-        in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE),
+        in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE, _TRANSITION),
         out_keys: Sequence[NestedKey] = _GATE_KEYS,
     ) -> None:
         super().__init__(in_keys, out_keys)
@@ -242,26 +219,23 @@ class RandomGate(_Gate):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         z = tensordict.get(self.in_keys[0])
         prob = torch.full((*z.shape[:-1], 1), self.p, dtype=z.dtype, device=z.device)
-        gate = self._stored_gate(tensordict)
-        if gate is None:
-            gate = torch.bernoulli(prob)
+        gate = self._replayed(tensordict, lambda: torch.bernoulli(prob))
         return self._write(tensordict, prob, gate, gate, self._active(tensordict, z))
 
 
-class IC3NetGate(_Gate):
+class IC3NetGate(_StochasticGate):
     """IC3Net's binary communication action: a Bernoulli head on the agent's own state.
 
     ``p = sigmoid(w . x + b)`` with ``x`` = ``z_obs`` (or the recurrent ``hidden``, pass it
     as the first in_key). The gate is sampled in training and is the mode ``1[p > 0.5]`` in
     execution (``hard`` as in :class:`StudentGate`). ``gate_log_prob = log P(gate)`` is
     written for the PPO loss to add to the action's log-prob (the gate is trained by the task
-    reward through the policy gradient only). Inside :func:`replay_stochastic` the stored
-    gate is reused and its log-prob recomputed with the current parameters, so gradients
-    flow. Inactive agents have gate 0 and log-prob 0 (no decision).
+    reward through the policy gradient only). On a stored transition the stored gate is reused and its log-prob recomputed with the current parameters,
+    so gradients flow. Inactive agents have gate 0 and log-prob 0 (no decision).
 
     Keys:
-        in: ``z_obs`` ``(*B, N, d)``, ``active`` bool ``(*B, N)`` (optional), and ``gate``
-        when replaying.
+        in: ``z_obs`` ``(*B, N, d)``, ``active`` bool ``(*B, N)`` (optional),
+        ``("next", "agents", "reward")`` and ``gate`` (replay, when present).
         out: ``gate_prob`` (= p), ``gate``, ``gate_weight`` (= gate), each ``(*B, N, 1)``;
         ``gate_log_prob`` ``(*B, N)``.
     """
@@ -271,7 +245,7 @@ class IC3NetGate(_Gate):
         d: int = 64,
         hard: bool | None = None,
         *,
-        in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE),
+        in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE, _TRANSITION),
         out_keys: Sequence[NestedKey] = (*_GATE_KEYS, keys.GATE_LOG_PROB),
     ) -> None:
         super().__init__(in_keys, out_keys)
@@ -289,12 +263,12 @@ class IC3NetGate(_Gate):
         logit = self.logit(z)
         prob = torch.sigmoid(logit)
         active = self._active(tensordict, z)
-        gate = self._stored_gate(tensordict)
-        if gate is None:
+
+        def decide() -> torch.Tensor:
             if execution_mode(self.hard):
-                gate = (logit > 0).to(z.dtype)
-            else:
-                gate = torch.bernoulli(prob.detach())
-        gate = gate.detach() * active
+                return (logit > 0).to(z.dtype)
+            return torch.bernoulli(prob.detach())
+
+        gate = self._replayed(tensordict, decide).detach() * active
         tensordict.set(self.out_keys[3], (self.log_prob(logit, gate) * active).squeeze(-1))
         return self._write(tensordict, prob, gate, gate, active)

@@ -17,7 +17,8 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from ucmar import keys
-from ucmar.modules.neighbours import active_mask, gather_agents
+from ucmar.masking import active_mask
+from ucmar.modules.neighbours import gather_agents
 
 
 def masked_softmax(scores: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

@@ -10,23 +10,9 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from ucmar import keys
+from ucmar.masking import active_mask
 
 DISTANCES = ("chebyshev", "manhattan", "euclidean")
-
-
-def active_mask(
-    tensordict: TensorDictBase, key: NestedKey, batch_shape: torch.Size
-) -> torch.Tensor:
-    """The boolean ``(*B, N)`` active mask stored under ``key``, all-True when it is absent.
-
-    A trailing singleton dim (``(*B, N, 1)``) is accepted and squeezed.
-    """
-    active = tensordict.get(key, None)
-    if active is None:
-        return torch.ones(batch_shape, dtype=torch.bool, device=tensordict.device)
-    if active.dim() == len(batch_shape) + 1 and active.shape[-1] == 1:
-        active = active.squeeze(-1)
-    return active.to(torch.bool).expand(batch_shape)
 
 
 def gather_agents(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:

@@ -21,10 +21,11 @@ from torchrl.envs.utils import ExplorationType
 from ucmar import keys
 from ucmar.config import ConfigError, ExperimentConfig, as_dict, to_dataclass, validate
 from ucmar.evaluation import make_env_from_config, with_policy_transforms
-from ucmar.losses.objective import UcmarLoss, masked_mean
+from ucmar.losses import UcmarLoss
+from ucmar.masking import masked_mean
 from ucmar.metrics import episode_metrics, message_degree
 from ucmar.strategies import Policy, build_policy
-from ucmar.training.advantages import compute_advantages, penalise_communication
+from ucmar.training.advantages import penalise_communication
 from ucmar.training.checkpoint import (
     CHECKPOINT_NAME,
     CheckpointError,
@@ -71,6 +72,7 @@ def train(cfg) -> tuple[Policy, dict]:
     loss_fn = UcmarLoss(policy, clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
                         beta_g=algo.beta_g, beta_c=algo.beta_c, beta_e=algo.beta_e,
                         kappa=algo.kappa, normalize_advantage=algo.normalize_advantage)
+    loss_fn.make_value_estimator(gamma=algo.gamma, lmbda=algo.gae_lambda)
     optimiser = torch.optim.Adam(policy.parameters(), lr=algo.lr)
 
     frames_per_batch = algo.num_envs * algo.rollout_steps
@@ -110,10 +112,15 @@ def train(cfg) -> tuple[Policy, dict]:
             t_collect = time.perf_counter() - t0
             # --- returns: communication penalty (Eq. 12), then per-agent GAE on V_wc
             penalise_communication(batch, algo.comm_penalty, cfg.env.reward.team)
-            compute_advantages(batch, policy.value, algo.gamma, algo.gae_lambda)
+            with torch.no_grad():
+                loss_fn.value_estimator(batch)
 
             # --- PPO epochs over shuffled minibatches of transitions
-            flat = batch.exclude("next").reshape(-1)  # the loss reads the step itself only
+            # the loss reads the step itself, and ("next", reward) marks it a stored
+            # transition, whose stochastic gates are replayed (ucmar.modules.gates)
+            reward_key = ("next", *keys.REWARD)
+            flat = batch.exclude("next").reshape(-1)
+            flat.set(reward_key, batch.get(reward_key).flatten(0, batch.ndim - 1))
             sums: dict[str, float] = {}
             updates = 0
             for _ in range(algo.epochs):
