@@ -12,6 +12,7 @@ from torch import nn
 
 from ucmar import keys
 from ucmar.masking import active_mask
+from ucmar.modules.shared_mlp import SharedAgentMLP
 
 
 def quantile_range(quantiles: torch.Tensor) -> torch.Tensor:
@@ -29,20 +30,12 @@ def quantile_mad(quantiles: torch.Tensor) -> torch.Tensor:
     return (quantiles - mean).abs().mean(-1, keepdim=True)
 
 
-def _mlp(d_in: int, hidden: int, d_out: int) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Linear(d_in, hidden),
-        nn.ELU(),
-        nn.Linear(hidden, hidden),
-        nn.ELU(),
-        nn.Linear(hidden, d_out),
-    )
-
-
 class ResidualQuantileCritic(TensorDictModuleBase):
     """``Q_wc = V_nc(z_obs) + V_delta(z_obs, z_fuse - z_obs)``, K quantiles per agent.
 
-    - Base head (Eq. 32): ``Q_nc = V_nc(z_obs)``, an MLP. With ``centralised=True`` it also
+    - Base head (Eq. 32): ``Q_nc = V_nc(z_obs)``, an MLP (TorchRL's ``MultiAgentMLP``,
+      ``share_params=True``, through :class:`~ucmar.modules.shared_mlp.SharedAgentMLP`;
+      the residual head below is a gated product, not an MLP, and stays hand-written). With ``centralised=True`` it also
       sees the mean ``z_obs`` of the environment's active agents (permutation invariant, the
       CTDE option; training only, the critic is never used at execution).
     - Residual head (Eq. 33-34): ``z_delta = z_fuse - z_obs``,
@@ -94,7 +87,8 @@ class ResidualQuantileCritic(TensorDictModuleBase):
         self.n_quantiles = n_quantiles
         self.centralised = centralised
         self.detach_input = detach_input
-        self.base = _mlp(2 * d if centralised else d, hidden, n_quantiles)
+        self.base = SharedAgentMLP(2 * d if centralised else d, n_quantiles, depth=2,
+                                   num_cells=hidden)
         self.context = nn.Sequential(nn.Linear(d, hidden), nn.ELU())
         self.w_delta = nn.Linear(d, hidden, bias=False)
         self.residual = nn.Sequential(

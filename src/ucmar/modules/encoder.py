@@ -11,6 +11,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from ucmar import keys
+from ucmar.modules.shared_mlp import SharedAgentMLP
 
 ENCODERS = ("cnn", "mlp")
 
@@ -23,7 +24,9 @@ class ObservationEncoder(TensorDictModuleBase):
     (``c * ceil(S/2)^2`` inputs), so the encoder stays cheap on CPU for hundreds of agents.
     ``kind="mlp"``: ``flatten -> Linear(C S^2 -> d) -> ELU -> Linear(d -> d) -> ELU``, the
     network of TorchRL's multi-agent PPO recipe, about 10x cheaper (for speed comparisons
-    and quick experiments).
+    and quick experiments); it is TorchRL's ``MultiAgentMLP`` (``share_params=True``,
+    through :class:`~ucmar.modules.shared_mlp.SharedAgentMLP`). The CNN stays a plain
+    ``nn.Sequential`` (see docs/architecture.md).
 
     Keys:
         in: ``observation`` float ``(*B, N, C, S, S)``.
@@ -68,8 +71,9 @@ class ObservationEncoder(TensorDictModuleBase):
             )
         else:
             self.net = nn.Sequential(
-                nn.Flatten(), nn.Linear(in_channels * obs_size * obs_size, d), nn.ELU(),
-                nn.Linear(d, d), nn.ELU(),
+                nn.Flatten(),
+                SharedAgentMLP(in_channels * obs_size * obs_size, d, depth=1, num_cells=d,
+                               activate_last_layer=True),
             )
 
     def encode(self, observation: torch.Tensor) -> torch.Tensor:

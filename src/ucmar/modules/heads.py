@@ -8,15 +8,16 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
-from torch import nn
 
 from ucmar import keys
+from ucmar.modules.shared_mlp import SharedAgentMLP
 
 
 class PolicyHead(TensorDictModuleBase):
     """MLP from the fused representation to action logits, shared across agents.
 
-    ``Linear(d, hidden) -> ELU -> Linear(hidden, n_actions)``. Feed ``logits`` to a
+    ``Linear(d, hidden) -> ELU -> Linear(hidden, n_actions)``, TorchRL's ``MultiAgentMLP``
+    (``share_params=True``) through :class:`~ucmar.modules.shared_mlp.SharedAgentMLP`. Feed ``logits`` to a
     :class:`torchrl.modules.ProbabilisticActor` with ``distribution_class=Categorical``.
     :meth:`logits` is the same map on a tensor, for the teacher's ``head(z_obs)`` and
     ``head(z_full)`` (Eq. 24, 26).
@@ -38,7 +39,7 @@ class PolicyHead(TensorDictModuleBase):
         super().__init__()
         self.in_keys = list(in_keys)
         self.out_keys = list(out_keys)
-        self.net = nn.Sequential(nn.Linear(d, hidden), nn.ELU(), nn.Linear(hidden, n_actions))
+        self.net = SharedAgentMLP(d, n_actions, depth=1, num_cells=hidden)
 
     def logits(self, z: torch.Tensor) -> torch.Tensor:
         """``(*B, N, d)`` -> ``(*B, N, n_actions)``."""
