@@ -303,7 +303,7 @@ def animate_policy(policy, env, path: str | os.PathLike, *, greedy: bool = True,
     :func:`animate_episode`; returns the number of frames."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from ucmar.evaluation import with_policy_transforms
+    from ucmar.envs.factory import with_policy_transforms
     from ucmar.modules import hard_gates
 
     env = with_policy_transforms(env, policy.parts.core)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ucmar.envs.factory import make_env_from_config
 from ucmar.envs.render import animate_policy
 from ucmar.integrations.export import EXPORT_FILE, ExportError, export_policy
 
@@ -16,8 +17,6 @@ def write_run_outputs(policy, cfg, run_dir: Path) -> dict:
     """``run_dir/policy.pt2`` and ``run_dir/figures/episode.gif`` (the first held-out
     instance of ``cfg.eval.seed``, as ``figures/map.png``). A recurrent actor gets no
     ``policy.pt2``: the reason is printed and returned under ``"export_refused"``."""
-    from ucmar.evaluation import make_env_from_config
-
     out: dict = {}
     try:
         export_policy(policy.parts, run_dir / EXPORT_FILE)
