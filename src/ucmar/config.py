@@ -8,10 +8,13 @@ the reference of every field.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
+
+from ucmar.errors import BadInputError
 
 
 @dataclass
@@ -144,7 +147,7 @@ CHOICES = {
 }
 
 
-class ConfigError(ValueError):
+class ConfigError(BadInputError):
     """A configuration value is out of range or not one of the valid choices."""
 
 
@@ -222,7 +225,33 @@ def validate(cfg: ExperimentConfig) -> ExperimentConfig:
             f"at most num_envs * rollout_steps = {cfg.algo.num_envs * cfg.algo.rollout_steps}")
     if cfg.device != "cpu" and not cfg.device.startswith("cuda"):
         bad("device", cfg.device, "'cpu' or 'cuda[:N]'")
+    check_seeds_threads_and_finite(cfg)
     return cfg
+
+
+def check_seeds_threads_and_finite(cfg: ExperimentConfig) -> None:
+    """Seeds are integers >= 0, ``num_threads`` null or >= 1, and no number anywhere in
+    the config (``env.map_options`` included) is NaN or infinite."""
+    def is_int(v):
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    for path in ("seed", "eval.seed"):
+        if not is_int(_get(cfg, path)) or _get(cfg, path) < 0:
+            raise ConfigError(f"{path}={_get(cfg, path)!r} is not valid; expected an integer >= 0")
+    if cfg.num_threads is not None and (not is_int(cfg.num_threads) or cfg.num_threads < 1):
+        raise ConfigError(f"num_threads={cfg.num_threads!r} is not valid; expected null "
+                          "(torch's default) or an integer >= 1")
+    for path, value in _leaves(asdict(cfg)):
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{path}={value!r} is not valid; expected a finite number")
+
+
+def _leaves(tree: dict, prefix: str = ""):
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from _leaves(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
 
 
 def _get(cfg, path: str):

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-import csv
+import io
 from pathlib import Path
 
 import torch
 
+from ucmar import run_files
+from ucmar.cli import print_summary_table
 from ucmar.config import as_dict
 from ucmar.evaluation import (
     AStarPolicy,
@@ -15,11 +17,8 @@ from ucmar.evaluation import (
     make_env_from_config,
 )
 from ucmar.modules import hard_gates
-from ucmar.training.loop import setup, train, write_json
-
-RESULTS_JSON = "results.json"
-EVAL_CSV = "eval_episodes.csv"
-POLICY_FILE = "policy.pt"
+from ucmar.preflight import finished_run_summary
+from ucmar.training.loop import setup, train
 
 
 def export_actor(policy, path: Path) -> None:
@@ -28,8 +27,10 @@ def export_actor(policy, path: Path) -> None:
     Load it with plain torch: ``actor = torch.load(path, weights_only=False)``; it maps a
     tensordict with the env's keys to ``("agents", "action")``.
     """
+    buffer = io.BytesIO()
     with hard_gates(policy.parts.gate):
-        torch.save(policy.actor, path)
+        torch.save(policy.actor, buffer)
+    run_files.write_bytes(path, buffer.getvalue())
 
 
 def write_episodes_csv(path: Path, results: dict) -> None:
@@ -40,15 +41,15 @@ def write_episodes_csv(path: Path, results: dict) -> None:
         for j in range(n):
             rows.append({"policy": name, "episode": j,
                          **{k: float(v[j]) for k, v in res.episodes.items()}})
-    columns = list(dict.fromkeys(k for r in rows for k in r))
-    with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=columns, restval="")
-        writer.writeheader()
-        writer.writerows(rows)
+    run_files.write_csv(path, rows)
 
 
 def run_experiment(cfg) -> dict:
     cfg, run_dir = setup(cfg)
+    finished = finished_run_summary(cfg)
+    if finished is not None:  # resuming a finished run: nothing to redo, nothing rewritten
+        _print_summary(finished)
+        return finished
     policy, last = train(cfg)
     ev = cfg.eval
     results = {cfg.comm.name: evaluate_policy(
@@ -61,35 +62,30 @@ def run_experiment(cfg) -> dict:
         results["astar"] = evaluate_policy(AStarPolicy(cfg.env.obs_radius), cfg.env,
                                            episodes=ev.episodes, num_envs=ev.num_envs,
                                            seed=ev.seed)
-    write_episodes_csv(run_dir / EVAL_CSV, results)
-    export_actor(policy, run_dir / POLICY_FILE)
+    write_episodes_csv(run_dir / run_files.EVAL_EPISODES_CSV, results)
+    export_actor(policy, run_dir / run_files.POLICY)
     summary = {
         "strategy": cfg.comm.name, "env": as_dict(cfg)["env"], "seed": cfg.seed,
         "eval_episodes": ev.episodes, "eval_seed": ev.seed, "train_last": last,
         "eval": results[cfg.comm.name].summary,
         "references": {k: v.summary for k, v in results.items() if k != cfg.comm.name},
     }
-    write_json(run_dir / RESULTS_JSON, summary)
+    run_files.write_json(run_dir / run_files.RESULTS_JSON, summary)
     from ucmar.analysis.plots import plot_training_curves
     from ucmar.envs.render import render_map_instance
 
     sample = make_env_from_config(cfg.env, num_envs=None, seed=ev.seed, split="eval")
     sample.reset()
-    (run_dir / "figures").mkdir(exist_ok=True)
-    render_map_instance(sample.instance(), run_dir / "figures" / "map.png",
+    (run_dir / run_files.FIGURES).mkdir(exist_ok=True)
+    render_map_instance(sample.instance(), run_dir / run_files.MAP_PNG,
                         title=f"a held-out {cfg.env.family} instance")
-    plot_training_curves(run_dir / "metrics.csv", run_dir / "figures" / "training_curves.png",
+    plot_training_curves(run_dir / run_files.METRICS_CSV, run_dir / run_files.CURVES_PNG,
                          title=f"{cfg.comm.name} on {cfg.env.family} ({cfg.env.num_agents} agents)")
     _print_summary(summary)
     return summary
 
 
 def _print_summary(summary: dict) -> None:
-    print(f"\n{summary['strategy']} on {summary['env']['family']}: "
-          f"{summary['eval_episodes']} held-out episodes (mean [95% CI])")
-    names = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions",
-             "gate_rate")
-    table = {summary["strategy"]: summary["eval"], **summary["references"]}
-    for policy, s in table.items():
-        cells = [f"{n}={s[n][0]:.3f} [{s[n][1]:.3f}, {s[n][2]:.3f}]" for n in names if n in s]
-        print(f"  {policy:>15}: " + "  ".join(cells))
+    print_summary_table(f"{summary['strategy']} on {summary['env']['family']}: "
+                        f"{summary['eval_episodes']} held-out episodes (mean [95% CI])",
+                        {summary["strategy"]: summary["eval"], **summary["references"]})

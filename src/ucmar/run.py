@@ -6,40 +6,53 @@ Hydra app; its config lives in ``ucmar/conf`` (``conf/`` in the repository). Exa
     python -m ucmar.run +experiment=ic3net_warehouse
     python -m ucmar.run -m comm=none,always,ucmar env=random,warehouse seed=0,1,2
 
-A run directory receives ``config.yaml``, ``metrics.csv``, ``checkpoint.pt``,
-``eval_episodes.csv``, ``results.json``, ``policy.pt`` (the decentralised actor alone) and
-``figures/training_curves.png``, ``figures/map.png``.
+A run directory receives the files of :mod:`ucmar.run_files`: ``config.yaml``,
+``metrics.csv``, ``checkpoint.pt``, ``eval_episodes.csv``, ``results.json``, ``policy.pt``
+(the decentralised actor alone), ``figures/training_curves.png``, ``figures/map.png`` and
+Hydra's record ``.hydra/``.
+
+Every check runs before any work (:func:`ucmar.preflight.check_experiment`); a refused run
+writes nothing and removes the folder Hydra made for it. Failures end in one line and an
+exit code (:mod:`ucmar.errors`: 2 bad input, 3 diverged, 4 I/O); ``debug=true`` shows the
+traceback. Resuming a finished run (``resume=true``) prints its results and rewrites
+nothing.
 """
 
 from __future__ import annotations
 
-import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from ucmar.config import ConfigError, ExperimentConfig
+from ucmar import hydra_app
+from ucmar.cli import run_command
+from ucmar.config import ExperimentConfig
 
 ConfigStore.instance().store(name="base_config", node=ExperimentConfig)
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> float:
-    from ucmar.pipeline import run_experiment
-    from ucmar.training.checkpoint import CheckpointError
-    from ucmar.training.loop import NonFiniteLossError
+    debug = hydra_app.mark_entered()
+    from ucmar.preflight import check_experiment
 
-    try:
-        results = run_experiment(cfg)
-    except (ConfigError, CheckpointError) as exc:  # bad input: nothing was started
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(2)
-    except NonFiniteLossError as exc:  # training diverged: the last good checkpoint is kept
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(3)
+    experiment = run_command(lambda: check_experiment(cfg), debug=debug,
+                             on_failure=hydra_app.remove_new_folders)
+    hydra_app.write_hydra_record(Path(HydraConfig.get().runtime.output_dir), cfg)
+
+    from ucmar.pipeline import run_experiment
+
+    results = run_command(lambda: run_experiment(experiment), debug=debug)
     return results["eval"]["success_rate"][0]
 
 
+def command() -> None:
+    """The command line's entry: ``python -m ucmar.run [overrides] [debug=true]``."""
+    hydra_app.command(main)
+
+
 if __name__ == "__main__":
-    main()
+    command()

@@ -9,6 +9,7 @@ defaults:
   - algo: mappo
   - logger: csv
   - _self_
+  - override hydra/job_logging: stdout  # no run.log (ucmar logs nothing through logging)
 
 seed: 0
 device: cpu
@@ -18,6 +19,11 @@ num_threads: null
 run_dir: ${hydra:runtime.output_dir}
 
 hydra:
+  # .hydra/ is written by ucmar.run itself, after every check passed and only once per run
+  output_subdir: null
+  callbacks:
+    new_folders:  # so that a refused run can remove the folder made for it
+      _target_: ucmar.hydra_app.NewFolderRecorder
   run:
     dir: runs/${now:%Y%m%d-%H%M%S}_${comm.name}_${env.family}_n${env.num_agents}_s${seed}
   sweep:

@@ -5,42 +5,76 @@ A checkpoint holds the model, the optimiser, the iteration and frame counters, e
 config that made it. Collection restarts from an env reset at every iteration
 (``reset_at_each_iter``), so nothing else carries across iterations and a resumed run
 repeats the uninterrupted one step for step.
+
+Only finite states are saved or loaded: :func:`save_checkpoint` refuses a state with a
+NaN or infinite parameter or optimiser entry (:class:`~ucmar.errors.DivergedError`), and
+:func:`load_checkpoint` refuses such a file (:class:`CheckpointError`).
 """
 
 from __future__ import annotations
 
-import os
+import io
 import random
-import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import torch
 
-CHECKPOINT_NAME = "checkpoint.pt"
+from ucmar.errors import BadInputError, DivergedError
+from ucmar.run_files import CHECKPOINT, write_bytes
+
+CHECKPOINT_NAME = CHECKPOINT
 FORMAT_VERSION = 1
 # the config sections that must match for a checkpoint to be resumed or evaluated
 MODEL_SECTIONS = ("comm", "model")
+# ... and for a run to be resumed
+RESUME_SECTIONS = ("env", "comm", "model", "algo", "seed")
+# the entries of a checkpoint that hold learned numbers
+STATE_ENTRIES = ("policy", "optimiser")
 
 
-class CheckpointError(RuntimeError):
-    """A checkpoint is missing, unreadable, or from another config."""
+class CheckpointError(BadInputError, RuntimeError):
+    """A checkpoint is missing, unreadable, non-finite, or from another config."""
+
+
+def non_finite_entries(state: dict, entries=STATE_ENTRIES) -> list[str]:
+    """The dotted names of the floating-point tensors of ``state[entries]`` that hold a NaN
+    or an infinity (``policy.encoder.0.weight``, ``optimiser.state.3.exp_avg``, ...)."""
+    return [name for entry in entries if entry in state
+            for name, t in _tensors(state[entry], entry)
+            if t.is_floating_point() and not bool(torch.isfinite(t).all())]
+
+
+def _tensors(obj, prefix: str) -> Iterator[tuple[str, torch.Tensor]]:
+    if isinstance(obj, torch.Tensor):
+        yield prefix, obj
+    elif isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _tensors(v, f"{prefix}.{k}")
+    elif isinstance(obj, list | tuple):
+        for i, v in enumerate(obj):
+            yield from _tensors(v, f"{prefix}.{i}")
 
 
 def save_checkpoint(path: str | Path, **state) -> None:
-    """Write ``state`` to ``path`` atomically: a temporary file, then a rename."""
+    """Write ``state`` to ``path`` atomically: a temporary file, then a rename.
+
+    Raises :class:`~ucmar.errors.DivergedError` (writing nothing) when a parameter or an
+    optimiser entry is not finite, and ``OSError`` naming ``path`` when the disk refuses;
+    in both cases the previous checkpoint is left as it was.
+    """
     path = Path(path)
+    bad = non_finite_entries(state)
+    if bad:
+        raise DivergedError(f"refusing to save a checkpoint with non-finite values "
+                            f"({', '.join(bad[:3])}{', ...' if len(bad) > 3 else ''}) to "
+                            f"{str(path)!r}")
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"format_version": FORMAT_VERSION, "rng": rng_state(), **state}
-    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(payload, fh)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    write_bytes(path, buffer.getvalue())
 
 
 def load_checkpoint(path: str | Path) -> dict:
@@ -50,12 +84,18 @@ def load_checkpoint(path: str | Path) -> dict:
         raise CheckpointError(f"no checkpoint at {str(path)!r}")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=False)
+    except OSError:
+        raise
     except Exception as exc:  # truncated, not a torch file, ...
         raise CheckpointError(f"{str(path)!r} is not a readable ucmar checkpoint "
                               f"({type(exc).__name__}: {exc})") from exc
     if not isinstance(payload, dict) or payload.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{str(path)!r} is not a ucmar checkpoint of format "
                               f"version {FORMAT_VERSION}")
+    bad = non_finite_entries(payload)
+    if bad:
+        raise CheckpointError(f"{str(path)!r} holds non-finite values ({', '.join(bad[:3])}); "
+                              "it cannot be resumed or evaluated")
     return payload
 
 

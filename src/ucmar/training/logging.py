@@ -4,13 +4,11 @@ TensorBoard, and a progress bar with ETA."""
 from __future__ import annotations
 
 import csv
-import math
 import os
 from pathlib import Path
 
 from ucmar.config import ConfigError, LoggerConfig
-
-METRICS_CSV = "metrics.csv"
+from ucmar.run_files import METRICS_CSV, is_finite, write_csv
 
 
 def check_backend(cfg: LoggerConfig) -> None:
@@ -65,10 +63,10 @@ class RunLogger:
         self._write_csv()
         step = int(row["frames"])
         if self._wandb is not None:
-            self._wandb.log({k: v for k, v in row.items() if _finite(v)}, step=step)
+            self._wandb.log({k: v for k, v in row.items() if is_finite(v)}, step=step)
         if self._tb is not None:
             for k, v in row.items():
-                if _finite(v):
+                if is_finite(v):
                     self._tb.add_scalar(k, v, step)
         if self._bar is not None:
             self._bar.n = step
@@ -79,13 +77,7 @@ class RunLogger:
             self._bar.refresh()
 
     def _write_csv(self) -> None:
-        columns = list(dict.fromkeys(k for row in self.rows for k in row))
-        tmp = self.path.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=columns, restval="")
-            writer.writeheader()
-            writer.writerows(self.rows)
-        os.replace(tmp, self.path)
+        write_csv(self.path, self.rows)  # atomic: a failed write keeps the previous file
 
     def close(self) -> None:
         if self._bar is not None:
@@ -94,7 +86,3 @@ class RunLogger:
             self._wandb.finish()
         if self._tb is not None:
             self._tb.close()
-
-
-def _finite(v) -> bool:
-    return isinstance(v, int | float) and math.isfinite(v)

@@ -6,7 +6,6 @@ policy that :func:`ucmar.strategies.build_policy` builds from the config.
 
 from __future__ import annotations
 
-import json
 import math
 import random
 import time
@@ -18,8 +17,9 @@ import yaml
 from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType
 
-from ucmar import keys
+from ucmar import keys, run_files
 from ucmar.config import ConfigError, ExperimentConfig, as_dict, to_dataclass, validate
+from ucmar.errors import DivergedError
 from ucmar.evaluation import make_env_from_config, with_policy_transforms
 from ucmar.losses.objective import UcmarLoss, masked_mean
 from ucmar.metrics import episode_metrics, message_degree
@@ -27,19 +27,26 @@ from ucmar.strategies import Policy, build_policy
 from ucmar.training.advantages import compute_advantages, penalise_communication
 from ucmar.training.checkpoint import (
     CHECKPOINT_NAME,
+    RESUME_SECTIONS,
     CheckpointError,
     check_compatible,
     load_checkpoint,
+    non_finite_entries,
     save_checkpoint,
     set_rng_state,
 )
+from ucmar.training.divergence import DivergenceReport
 from ucmar.training.logging import RunLogger, check_backend
 
-RESUME_SECTIONS = ("env", "comm", "model", "algo", "seed")
+
+def planned_iterations(algo) -> int:
+    """The number of iterations of a run: ``ceil(total_frames / (num_envs * rollout_steps))``."""
+    return math.ceil(algo.total_frames / (algo.num_envs * algo.rollout_steps))
 
 
-class NonFiniteLossError(RuntimeError):
-    """A loss became NaN or infinite; the last good checkpoint is kept."""
+class NonFiniteLossError(DivergedError):
+    """A loss, a gradient or a parameter became NaN or infinite; the last good checkpoint
+    is kept and no bad one is written."""
 
 
 def setup(cfg) -> tuple[ExperimentConfig, Path]:
@@ -74,9 +81,9 @@ def train(cfg) -> tuple[Policy, dict]:
     optimiser = torch.optim.Adam(policy.parameters(), lr=algo.lr)
 
     frames_per_batch = algo.num_envs * algo.rollout_steps
-    iterations = math.ceil(algo.total_frames / frames_per_batch)
+    iterations = planned_iterations(algo)
     start, checkpoint_path = 0, run_dir / CHECKPOINT_NAME
-    if not cfg.resume and (checkpoint_path.exists() or (run_dir / "metrics.csv").exists()):
+    if not cfg.resume and run_files.holds_run(run_dir):
         raise ConfigError(f"{str(run_dir)!r} already holds a run; resume=true continues it, "
                           "or choose another directory (hydra.run.dir=...)")
     state = None
@@ -88,8 +95,10 @@ def train(cfg) -> tuple[Policy, dict]:
         start = state["iteration"]
         if start >= iterations:  # the run had finished: nothing left to do
             return policy, {"iteration": start - 1, "frames": state["frames"]}
-    with open(run_dir / "config.yaml", "w") as fh:
-        yaml.safe_dump(as_dict(cfg), fh, sort_keys=False)
+    run_files.remove_stale_temporaries(run_dir)
+    divergence = DivergenceReport(run_dir, start)
+    run_files.write_text(run_dir / run_files.CONFIG_YAML,
+                         yaml.safe_dump(as_dict(cfg), sort_keys=False))
 
     collector = Collector(
         env, policy.actor, frames_per_batch=frames_per_batch,
@@ -121,13 +130,17 @@ def train(cfg) -> tuple[Policy, dict]:
                     losses = loss_fn(flat[idx])
                     loss = UcmarLoss.total(losses)
                     if not torch.isfinite(loss):
-                        raise NonFiniteLossError(
-                            f"non-finite loss {loss.item()} at iteration {iteration} "
-                            f"({ {k: float(v.detach()) for k, v in losses.items()} }); the last good "
-                            f"checkpoint is kept at {checkpoint_path}")
+                        raise NonFiniteLossError(divergence.record(
+                            iteration, f"non-finite loss {loss.item()} "
+                            f"({ {k: float(v.detach()) for k, v in losses.items()} })"))
                     optimiser.zero_grad()
                     loss.backward()
-                    torch.nn.utils.clip_grad_norm_(policy.parameters(), algo.max_grad_norm)
+                    grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(),
+                                                               algo.max_grad_norm)
+                    if not torch.isfinite(grad_norm):  # stop before the weights are touched
+                        raise NonFiniteLossError(divergence.record(
+                            iteration, f"non-finite gradient (norm {grad_norm.item()}) with a "
+                            f"finite loss {loss.item():.6g}"))
                     optimiser.step()
                     for k, v in losses.items():
                         sums[k] = sums.get(k, 0.0) + float(v.detach())
@@ -146,6 +159,11 @@ def train(cfg) -> tuple[Policy, dict]:
 
             last = iteration + 1 == iterations
             if (iteration + 1) % cfg.checkpoint_every == 0 or last:
+                bad = non_finite_entries({"policy": policy.state_dict(),
+                                          "optimiser": optimiser.state_dict()})
+                if bad:
+                    raise NonFiniteLossError(divergence.record(
+                        iteration, f"non-finite parameters or optimiser state ({bad[0]})"))
                 save_checkpoint(checkpoint_path, policy=policy.state_dict(),
                                 optimiser=optimiser.state_dict(), iteration=iteration + 1,
                                 frames=frames, config=as_dict(cfg),
@@ -176,11 +194,4 @@ def rollout_stats(batch) -> dict[str, float]:
     return out
 
 
-def write_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    with open(tmp, "w") as fh:
-        json.dump(data, fh, indent=2, default=float)
-    tmp.replace(path)
-
-
-__all__ = ["CheckpointError", "NonFiniteLossError", "train", "rollout_stats", "write_json"]
+__all__ = ["CheckpointError", "NonFiniteLossError", "train", "rollout_stats"]

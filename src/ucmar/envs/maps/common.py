@@ -307,6 +307,14 @@ def sample_starts_goals(obstacles, num_agents: int, rng: np.random.Generator,
     feasible = np.flatnonzero(capacity >= n)
     if len(feasible) == 0:
         best = int(capacity.max()) if k else 0
+        pooled = start_pool is not None or goal_pool is not None
+        overall = min(int(s_mask.sum()), int(g_mask.sum()), int((s_mask | g_mask).sum()) // 2)
+        if pooled and overall >= n:  # enough cells in all, but never in one component
+            raise ValueError(
+                f"num_agents={n} cannot be placed: the start pool ({int(s_mask.sum())} cells) "
+                f"and the goal pool ({int(g_mask.sum())} cells) lie in different connected "
+                f"components, so no start can reach enough goals (the best component hosts "
+                f"{best} agents); connect the pools, or expected num_agents <= {best}")
         raise ValueError(f"num_agents={n} is too many for this map: its best connected "
                          f"component holds at most {best} agents ({int(s_mask.sum())} start "
                          f"cells, {int(g_mask.sum())} goal cells, {int((~obs).sum())} free cells "

@@ -1,0 +1,69 @@
+"""What every command shares: the one error path, the debug switch, the summary table.
+
+The error path (:func:`run_command`): an expected failure (:mod:`ucmar.errors`: bad input,
+divergence, an ``OSError``) prints ``error: <one line>`` on stderr and exits with its code;
+anything else is a bug and keeps its traceback. ``debug=true`` (or ``--debug``) on the
+command line, or ``UCMAR_DEBUG=1`` in the environment, shows the traceback of expected
+failures too.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable, Mapping
+from typing import Any, TypeVar
+
+from ucmar.errors import exit_code, one_line
+
+T = TypeVar("T")
+DEBUG_ENV = "UCMAR_DEBUG"
+_DEBUG_ARGS = {"debug=true": True, "debug=false": False, "--debug": True}
+# the metrics of the summary tables, in this order
+SUMMARY_METRICS = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions",
+                   "gate_rate", "messages_per_agent_step")
+
+
+def pop_debug(argv: list[str]) -> bool:
+    """Remove the debug switch from ``argv`` (in place); whether debugging is on."""
+    debug = os.environ.get(DEBUG_ENV, "").strip().lower() in ("1", "true", "yes")
+    for arg in list(argv[1:]):
+        if arg.strip().lower() in _DEBUG_ARGS:
+            debug = _DEBUG_ARGS[arg.strip().lower()]
+            argv.remove(arg)
+    return debug
+
+
+def run_command(fn: Callable[[], T], *, debug: bool = False,
+                on_failure: Callable[[], None] | None = None) -> T:
+    """``fn()``; an expected failure prints one line and exits with its code.
+
+    ``on_failure`` runs first on any failure (e.g. removing a folder made for this call).
+    """
+    try:
+        return fn()
+    except Exception as exc:
+        if on_failure is not None:
+            on_failure()
+        code = exit_code(exc)
+        if code is None or debug:
+            raise
+        print(f"error: {one_line(exc)}", file=sys.stderr)
+        raise SystemExit(code) from None
+
+
+def print_summary_table(title: str, table: Mapping[str, Mapping[str, Any]],
+                        footer: str | None = None) -> None:
+    """``title``, then one line per policy: ``metric=mean [low, high]`` for each of
+    :data:`SUMMARY_METRICS` it has (``table``: ``{policy: {metric: (mean, low, high)}}``)."""
+    print(f"\n{title}")
+    for policy, summary in table.items():
+        cells = [f"{n}={_num(summary[n][0])} [{_num(summary[n][1])}, {_num(summary[n][2])}]"
+                 for n in SUMMARY_METRICS if n in summary]
+        print(f"  {policy:>15}: " + "  ".join(cells))
+    if footer:
+        print(footer)
+
+
+def _num(x) -> str:
+    return "nan" if x is None else f"{x:.3f}"

@@ -1,0 +1,100 @@
+"""Hydra apps as commands: one error path, and a refused run that writes nothing.
+
+Hydra creates the run folder before the app runs. :class:`NewFolderRecorder` (a Hydra
+callback, ``hydra.callbacks`` in ``conf/config.yaml``) notes which folders of the run
+directory did not exist yet; when the app refuses the run, :func:`remove_new_folders`
+removes those that are still empty, so a refused run leaves no folder behind. Hydra's
+``.hydra/`` record is not written by Hydra (``hydra.output_subdir: null``) but by the app
+(:func:`write_hydra_record`), after every check passed and only where none exists, so an
+existing run's record is never rewritten.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
+from omegaconf import DictConfig, OmegaConf
+
+from ucmar import run_files
+from ucmar.cli import pop_debug
+from ucmar.errors import EXIT_BAD_INPUT, EXIT_BUG
+
+
+class _State:
+    debug = False
+    entered = False  # the task function was reached (Hydra composed the config)
+    new_folders: list[Path] = []
+
+
+class NewFolderRecorder(Callback):
+    """Records the folders of ``hydra.run.dir`` that do not exist before Hydra makes them."""
+
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        _State.new_folders = _missing_folders(Path(str(config.hydra.run.dir)))
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        _State.new_folders = []  # each job's own folder is checked when it is refused
+
+
+def _missing_folders(path: Path) -> list[Path]:
+    """``path`` and its ancestors that do not exist, deepest first."""
+    path = path.absolute()
+    missing = []
+    while not path.exists() and path != path.parent:
+        missing.append(path)
+        path = path.parent
+    return missing
+
+
+def remove_new_folders() -> None:
+    """Remove the still-empty folders this call created for its run (see module doc)."""
+    runtime = Path(HydraConfig.get().runtime.output_dir)
+    folders = _State.new_folders
+    if not folders or folders[0] != runtime.absolute():
+        # multirun, or another folder than recorded: the job's own folder, if left empty
+        folders = [runtime] if HydraConfig.get().mode.name == "MULTIRUN" else []
+    for folder in folders:
+        try:
+            folder.rmdir()  # only an empty folder goes
+        except OSError:
+            break
+
+
+def write_hydra_record(run_dir: Path, cfg: DictConfig) -> None:
+    """Write ``.hydra/{config,hydra,overrides}.yaml`` as Hydra would, unless they exist."""
+    record = Path(run_dir) / run_files.HYDRA_DIR
+    if record.exists():
+        return
+    record.mkdir(parents=True)
+    hydra_cfg = HydraConfig.get()
+    run_files.write_text(record / "config.yaml", OmegaConf.to_yaml(cfg))
+    run_files.write_text(record / "hydra.yaml", OmegaConf.to_yaml({"hydra": hydra_cfg}))
+    run_files.write_text(record / "overrides.yaml", OmegaConf.to_yaml(hydra_cfg.overrides.task))
+
+
+def mark_entered() -> bool:
+    """Called first by a task function; returns the debug switch."""
+    _State.entered = True
+    return _State.debug
+
+
+def command(hydra_main: Callable[[], Any], argv: list[str] | None = None) -> None:
+    """Run a ``@hydra.main`` function as a command.
+
+    Takes the debug switch out of the arguments (Hydra would refuse it) and maps Hydra's
+    own refusals of the command line (an unknown key, a value of the wrong type: Hydra
+    prints them and exits 1 before the app starts) to the bad-input code 2.
+    """
+    argv = sys.argv if argv is None else argv
+    _State.debug, _State.entered = pop_debug(argv), False
+    try:
+        hydra_main()
+    except SystemExit as exc:
+        if exc.code == EXIT_BUG and not _State.entered:
+            raise SystemExit(EXIT_BAD_INPUT) from None
+        raise

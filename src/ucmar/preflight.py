@@ -1,0 +1,78 @@
+"""Every check of a training run, done before any work and before anything is written.
+
+:func:`check_experiment` validates the config (ranges, choices, seeds, threads, finite
+numbers: :func:`ucmar.config.validate`), the logger backend, the env arguments (by
+building the env's first train and eval instances: :mod:`ucmar.envs.check`) and the run
+folder (a folder holding a run is only resumed; a resumed checkpoint must be readable,
+finite and made by the same config). Each failure is a :class:`~ucmar.config.ConfigError`
+or :class:`~ucmar.training.checkpoint.CheckpointError` (exit code 2).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ucmar import run_files
+from ucmar.config import ConfigError, EnvConfig, ExperimentConfig, as_dict, to_dataclass, validate
+from ucmar.training.checkpoint import RESUME_SECTIONS, check_compatible, load_checkpoint
+from ucmar.training.logging import check_backend
+
+
+def check_experiment(cfg) -> ExperimentConfig:
+    """The validated :class:`ExperimentConfig` of ``cfg``, or the first problem found."""
+    cfg = validate(to_dataclass(cfg))
+    check_backend(cfg.logger)
+    check_env(cfg.env, train_seed=cfg.seed, eval_seed=cfg.eval.seed)
+    check_run_dir(cfg)
+    return cfg
+
+
+def check_env(env: EnvConfig, *, train_seed: int, eval_seed: int) -> None:
+    """Raise :class:`ConfigError` with the env's own message if ``env`` cannot be built."""
+    from ucmar.envs.check import ENV_ARGUMENT_ERRORS, check_env_arguments
+
+    kwargs = dict(family=env.family, num_agents=env.num_agents, size=env.size,
+                  max_steps=env.max_steps, on_target=env.on_target,
+                  collision_system=env.collision_system, obs_radius=env.obs_radius,
+                  reward=as_dict_reward(env), map_options=env.map_options)
+    try:
+        check_env_arguments(**kwargs, seed=train_seed, splits=("train",))
+        check_env_arguments(**kwargs, seed=eval_seed, splits=("eval",))
+    except ENV_ARGUMENT_ERRORS as exc:
+        text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        raise ConfigError(f"env: {text}") from exc
+
+
+def as_dict_reward(env: EnvConfig) -> dict:
+    r = env.reward
+    return dict(goal=r.goal, step_cost=r.step_cost, shaping=r.shaping, team=r.team)
+
+
+def check_run_dir(cfg: ExperimentConfig) -> None:
+    """A folder holding a run is only resumed, with a checkpoint of the same config."""
+    run_dir = Path(cfg.run_dir)
+    if not cfg.resume:
+        if run_files.holds_run(run_dir):
+            raise ConfigError(f"{str(run_dir)!r} already holds a run; resume=true continues "
+                              "it, or choose another directory (hydra.run.dir=...)")
+        return
+    checkpoint = run_dir / run_files.CHECKPOINT
+    if checkpoint.is_file():
+        state = load_checkpoint(checkpoint)
+        check_compatible(state["config"], as_dict(cfg), RESUME_SECTIONS, "the resumed run")
+
+
+def finished_run_summary(cfg: ExperimentConfig) -> dict | None:
+    """The ``results.json`` of a run that ``cfg`` resumes and that had finished (its
+    checkpoint covers every iteration), else ``None``: such a run has nothing to redo."""
+    from ucmar.training.loop import planned_iterations
+
+    run_dir = Path(cfg.run_dir)
+    results, checkpoint = run_dir / run_files.RESULTS_JSON, run_dir / run_files.CHECKPOINT
+    if not (cfg.resume and results.is_file() and checkpoint.is_file()):
+        return None
+    if load_checkpoint(checkpoint)["iteration"] < planned_iterations(cfg.algo):
+        return None
+    with open(results) as fh:
+        return json.load(fh)
