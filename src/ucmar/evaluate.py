@@ -15,268 +15,24 @@ Hydra app; its config is ``conf/evaluate.yaml``. Examples::
 A path holding ``=`` or ``,`` (reserved by Hydra's override grammar) is quoted inside the
 override: ``"checkpoint='/data/lr=3e-4,seed=0/checkpoint.pt'"``.
 
-Only the actor runs (paper Section 5.8): no teacher, no critic, the student gate
-thresholded (``hard_gate``), each agent seeing its own observation and its selected
-neighbours' messages. Episodes come from the ``eval`` split (disjoint from training) and
-are fixed by ``eval.seed`` alone, so every checkpoint meets the same instances.
-
-What may differ from training, and what may not
------------------------------------------------
-The *interface* of the network is what it reads and writes: the observation tensor
-``(3, 2R+1, 2R+1)`` per agent (``R = env.obs_radius``) and 5 actions. A checkpoint is
-refused, before any work, when the requested env's interface differs from the one the
-network was built for (:class:`IncompatibleCheckpointError`, naming the key and both
-values). Everything else is a property of the instances, not of the network, and may
-differ: ``family`` (out of distribution), ``size``, ``map_options`` (e.g. density),
-``num_agents`` (zero-shot: parameters are shared across agents and the messengers work on
-sets of neighbours), ``max_steps``, ``on_target``, ``collision_system`` and ``reward``
-(unused by the metrics). The output records the trained and the evaluated env side by
-side (``trained_env``, ``eval_env``, ``env_differences``). A missing, corrupt or foreign
-checkpoint gives :class:`~ucmar.training.checkpoint.CheckpointError`'s message; a bad env
-value gives :class:`~ucmar.config.ConfigError`'s.
-
-Output, in ``out`` (default ``<run_dir>/eval/<family>_n<N>/``, ``<run_dir>`` the
-checkpoint's folder; ``file-<map_name>_n<N>`` for the file family): ``eval_episodes.csv``
-(one row per policy and episode, as the training pipeline writes it) and
-``eval_summary.json`` (mean and 95% Student-t interval of every metric, the envs, the
-checkpoint's strategy, seed and iteration). The summary is deliberately not called
-``results.json``, which marks a run directory for the analyses.
+What may differ from the training env, the checks made before any work and the files
+written are described in :mod:`ucmar.checkpoint_evaluation`. Failures end in one line and
+an exit code (:mod:`ucmar.errors`: 2 bad input, 4 I/O); ``debug=true`` shows the traceback.
 """
 
 from __future__ import annotations
 
-import json
-import math
-import sys
-from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass, field
 
 import hydra
 import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from ucmar import keys
-from ucmar.config import ConfigError, EnvConfig, EvalConfig, as_dict, to_dataclass, validate
-from ucmar.training.checkpoint import CheckpointError, load_checkpoint
-
-EVAL_SUMMARY = "eval_summary.json"
-EVAL_EPISODES = "eval_episodes.csv"
-# env keys that shape the network's input/output; all others may differ (OOD, zero-shot)
-INTERFACE_KEYS = ("obs_radius",)
-REFERENCES = ("uniform_random", "astar")
-
-
-class IncompatibleCheckpointError(CheckpointError):
-    """The requested env does not match the interface the checkpoint's network was built for."""
-
-
-# --------------------------------------------------------------------------- core
-
-
-def interface_mismatches(trained_env: dict, eval_env: dict) -> list[str]:
-    """The interface keys (:data:`INTERFACE_KEYS`) whose values differ, as sentences."""
-    out = []
-    for key in INTERFACE_KEYS:
-        a, b = trained_env.get(key), eval_env.get(key)
-        if a != b:
-            extra = ""
-            if key == "obs_radius" and isinstance(a, int) and isinstance(b, int):
-                extra = (f" (the network reads observations (3, {2 * a + 1}, {2 * a + 1}), "
-                         f"the env would give (3, {2 * b + 1}, {2 * b + 1}))")
-            out.append(f"env.{key}: checkpoint {a!r} != requested {b!r}{extra}")
-    return out
-
-
-def env_differences(trained_env: dict, eval_env: dict) -> dict[str, list]:
-    """``{dotted key: [trained, evaluated]}`` for every env setting that differs."""
-    a, b = _flatten(trained_env), _flatten(eval_env)
-    return {k: [a.get(k), b.get(k)] for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
-
-
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict) and v:
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
-def env_label(env: EnvConfig | dict) -> str:
-    """``<family>_n<N>``, ``file-<map_name>_n<N>`` for maps from a file."""
-    env = asdict(env) if isinstance(env, EnvConfig) else env
-    family = env["family"]
-    name = (env.get("map_options") or {}).get("map_name")
-    if family == "file" and name:
-        family = f"file-{name}"
-    return f"{family}_n{env['num_agents']}"
-
-
-def default_out_dir(checkpoint: str | Path, env: EnvConfig | dict) -> Path:
-    return Path(checkpoint).resolve().parent / "eval" / env_label(env)
-
-
-def _as_env_config(env) -> EnvConfig:
-    if isinstance(env, EnvConfig):
-        return env
-    if isinstance(env, DictConfig):
-        env = OmegaConf.to_container(env, resolve=True)
-    return to_dataclass({"env": dict(env)}).env
-
-
-def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = None,
-                        episodes: int = 32, num_envs: int = 8, seed: int | None = None):
-    """Load and check everything before any evaluation work.
-
-    Returns ``(checkpoint, trained config, env config to evaluate on, policy)``; raises
-    :class:`CheckpointError` (unreadable checkpoint, or :class:`IncompatibleCheckpointError`
-    for an interface mismatch) or :class:`ConfigError` (a bad requested value).
-    """
-    from ucmar.evaluation import make_env_from_config
-    from ucmar.strategies import build_policy
-
-    path = Path(path)
-    ckpt = load_checkpoint(path)
-    saved = ckpt.get("config")
-    if not isinstance(saved, dict) or not {"env", "comm", "model"} <= set(saved):
-        raise CheckpointError(f"{str(path)!r} holds no experiment config (env, comm, model)")
-    try:
-        trained = to_dataclass(saved)
-    except (ConfigError, TypeError) as exc:
-        raise CheckpointError(f"{str(path)!r} was written with a config this version of ucmar "
-                              f"cannot read: {exc}") from exc
-    env_cfg = replace(trained.env) if env is None else _as_env_config(env)
-    if num_agents is not None:
-        env_cfg = replace(env_cfg, num_agents=num_agents)
-    # the requested values, checked as the training pipeline checks its own
-    probe = replace(trained, env=env_cfg,
-                    eval=EvalConfig(episodes=episodes, num_envs=num_envs,
-                                    seed=0 if seed is None else seed))
-    validate(probe)
-    if seed is not None and (not isinstance(seed, int) or seed < 0):
-        raise ConfigError(f"eval.seed={seed!r} is not valid; expected an integer >= 0")
-    mismatches = interface_mismatches(asdict(trained.env), asdict(env_cfg))
-    if mismatches:
-        raise IncompatibleCheckpointError(
-            f"checkpoint {str(path)!r} cannot be evaluated on the requested env, whose "
-            "interface differs from the one the network was trained on:\n  "
-            + "\n  ".join(mismatches))
-    try:  # the instances must exist (e.g. the agents must fit the map)
-        probe_env = make_env_from_config(env_cfg, num_envs=1, seed=0, split="eval")
-    except (ValueError, KeyError, FileNotFoundError, OSError) as exc:
-        raise ConfigError(f"the requested env cannot be built: {exc}") from exc
-    side = 2 * trained.env.obs_radius + 1
-    try:
-        policy = build_policy(trained.comm, trained.model, side)
-    except ValueError as exc:
-        raise CheckpointError(f"{str(path)!r}: {exc}") from exc
-    got = tuple(probe_env.observation_spec[keys.OBSERVATION].shape[-3:])
-    enc = policy.parts.encoder
-    want = (enc.in_channels, enc.obs_size, enc.obs_size)
-    if got != want:  # the key check above should make this unreachable
-        raise IncompatibleCheckpointError(
-            f"checkpoint {str(path)!r}: the network reads observations {want}, the requested "
-            f"env gives {got}")
-    try:
-        policy.load_state_dict(ckpt["policy"])
-    except (KeyError, RuntimeError) as exc:
-        raise CheckpointError(f"{str(path)!r}: its weights do not fit the policy its own "
-                              f"config describes ({type(exc).__name__}: {exc})") from exc
-    policy.eval()
-    return ckpt, trained, env_cfg, policy
-
-
-def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
-                        num_agents: int | None = None, seed: int | None = None,
-                        num_envs: int = 8, greedy: bool = False, references: bool = False,
-                        out: str | Path | bool | None = None) -> dict:
-    """Evaluate the actor of checkpoint ``path`` on held-out instances of ``env``.
-
-    Args:
-        path: a ``checkpoint.pt`` written by training.
-        env: an :class:`EnvConfig` or a dict of its fields; ``None`` = the checkpoint's.
-        episodes: held-out episodes.
-        num_agents: overrides the env's agent count (zero-shot scaling).
-        seed: the evaluation seed (``None`` = the one in the checkpoint's config, so that
-            the checkpoint's own env reproduces the instances of its ``results.json``).
-        num_envs: instances stepped together.
-        greedy: take the policy's mode instead of sampling.
-        references: also evaluate a uniform random policy and A* on the same instances.
-        out: write ``eval_episodes.csv`` and ``eval_summary.json`` there; ``True``: in
-            :func:`default_out_dir`; ``None``: write nothing.
-
-    Returns:
-        The summary (what ``eval_summary.json`` holds) plus ``"per_episode"``:
-        ``{policy: {metric: [value per episode]}}``.
-    """
-    from ucmar.evaluation import AStarPolicy, UniformRandomPolicy, evaluate_policy
-
-    ckpt, trained, env_cfg, policy = load_for_evaluation(
-        path, env, num_agents=num_agents, episodes=episodes, num_envs=num_envs, seed=seed)
-    seed = trained.eval.seed if seed is None else seed
-    name = trained.comm.name
-    # a recurrent core needs its state primer in the env
-    extra = {"core": policy.parts.core} if policy.parts.core is not None else {}
-    torch.manual_seed(seed)  # sampled actions (and random gates): reproducible per call
-    results = {name: evaluate_policy(policy.actor, env_cfg, episodes=episodes,
-                                     num_envs=num_envs, seed=seed, greedy=greedy,
-                                     hard_gate=policy.parts.gate, **extra)}
-    if references:
-        for ref, module in (("uniform_random", UniformRandomPolicy()),
-                            ("astar", AStarPolicy(env_cfg.obs_radius, seed=seed))):
-            torch.manual_seed(seed)
-            results[ref] = evaluate_policy(module, env_cfg, episodes=episodes,
-                                           num_envs=num_envs, seed=seed)
-    trained_env, eval_env = asdict(trained.env), asdict(env_cfg)
-    diffs = env_differences(trained_env, eval_env)
-    summary: dict[str, Any] = {
-        "checkpoint": str(Path(path).resolve()),
-        "run_dir": str(Path(path).resolve().parent),
-        "strategy": name,
-        "comm": as_dict(trained)["comm"],
-        "train_seed": trained.seed,
-        "iteration": ckpt.get("iteration"),
-        "frames": ckpt.get("frames"),
-        "trained_env": trained_env,
-        "eval_env": eval_env,
-        "env_differences": diffs,
-        "zero_shot": trained_env["num_agents"] != eval_env["num_agents"],
-        "out_of_distribution": any(k != "num_agents" for k in diffs),
-        "episodes": episodes,
-        "eval_seed": seed,
-        "greedy": greedy,
-        "eval": results[name].summary,
-        "references": {k: v.summary for k, v in results.items() if k != name},
-    }
-    if out is not None and out is not False:
-        from ucmar.pipeline import write_episodes_csv
-
-        out = default_out_dir(path, env_cfg) if out is True else Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        write_episodes_csv(out / EVAL_EPISODES, results)
-        with open(out / EVAL_SUMMARY, "w") as fh:
-            json.dump(_jsonable(summary), fh, indent=2)
-        summary["out"] = str(out)
-    summary["per_episode"] = {k: {m: [float(x) for x in v] for m, v in r.episodes.items()}
-                              for k, r in results.items()}
-    return summary
-
-
-def _jsonable(x):
-    """NaN/inf become null, tuples lists: strict JSON."""
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
-# --------------------------------------------------------------------------- Hydra app
+from ucmar import hydra_app
+from ucmar.checkpoint_evaluation import env_label, evaluate_checkpoint
+from ucmar.cli import print_summary_table, run_command
+from ucmar.config import ConfigError, EnvConfig
 
 
 @dataclass
@@ -304,36 +60,40 @@ _cs.store(name="base_evaluate", node=EvaluateConfig)
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
 def main(cfg: DictConfig) -> float:
+    debug = hydra_app.mark_entered()
     c = OmegaConf.to_container(cfg, resolve=True)
-    if c.get("num_threads"):
-        torch.set_num_threads(c["num_threads"])
-    try:
-        summary = evaluate_checkpoint(
-            c["checkpoint"], c.get("env"), c["episodes"], num_agents=c.get("num_agents"),
-            seed=c["eval"]["seed"], num_envs=c["eval"]["num_envs"],
-            greedy=c["eval"]["greedy"], references=c["references"],
-            out=c.get("out") or True)
-    except (ConfigError, CheckpointError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(2)
+    summary = run_command(lambda: _evaluate(c), debug=debug)
     _print(summary)
     return summary["eval"]["success_rate"][0]
+
+
+def _evaluate(c: dict) -> dict:
+    threads = c.get("num_threads")
+    if threads is not None:
+        if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
+            raise ConfigError(f"num_threads={threads!r} is not valid; expected null (torch's "
+                              "default) or an integer >= 1")
+        torch.set_num_threads(threads)
+    return evaluate_checkpoint(
+        c["checkpoint"], c.get("env"), c["episodes"], num_agents=c.get("num_agents"),
+        seed=c["eval"]["seed"], num_envs=c["eval"]["num_envs"], greedy=c["eval"]["greedy"],
+        references=c["references"], out=c.get("out") or True)
 
 
 def _print(s: dict) -> None:
     diffs = s["env_differences"]
     shift = ", ".join(f"{k} {a!r}->{b!r}" for k, (a, b) in diffs.items()) or "none"
-    print(f"\n{s['strategy']} (seed {s['train_seed']}, iteration {s['iteration']}) on "
-          f"{env_label(s['eval_env'])}: {s['episodes']} held-out episodes, eval seed "
-          f"{s['eval_seed']} (mean [95% CI]); trained -> evaluated: {shift}")
-    names = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions",
-             "gate_rate", "messages_per_agent_step")
-    for policy, summ in {s["strategy"]: s["eval"], **s["references"]}.items():
-        cells = [f"{n}={summ[n][0]:.3f} [{summ[n][1]:.3f}, {summ[n][2]:.3f}]"
-                 for n in names if n in summ]
-        print(f"  {policy:>15}: " + "  ".join(cells))
-    print(f"written to {s['out']}")
+    print_summary_table(
+        f"{s['strategy']} (seed {s['train_seed']}, iteration {s['iteration']}) on "
+        f"{env_label(s['eval_env'])}: {s['episodes']} held-out episodes, eval seed "
+        f"{s['eval_seed']} (mean [95% CI]); trained -> evaluated: {shift}",
+        {s["strategy"]: s["eval"], **s["references"]}, footer=f"written to {s['out']}")
+
+
+def command() -> None:
+    """The command line's entry: ``python -m ucmar.evaluate checkpoint=... [debug=true]``."""
+    hydra_app.command(main)
 
 
 if __name__ == "__main__":
-    main()
+    command()

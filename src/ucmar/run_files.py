@@ -42,6 +42,7 @@ RESULTS_JSON = "results.json"
 EVAL_EPISODES_CSV = "eval_episodes.csv"
 POLICY = "policy.pt"
 DIVERGED_JSON = "diverged.json"
+EVAL_SUMMARY_JSON = "eval_summary.json"  # written by ucmar.evaluate in <run>/eval/<env>/
 FIGURES = "figures"
 MAP_PNG = f"{FIGURES}/map.png"
 CURVES_PNG = f"{FIGURES}/training_curves.png"

@@ -12,7 +12,7 @@ import pytest
 
 from ucmar.analysis import generalization, strategies
 from ucmar.config import ConfigError, EnvConfig
-from ucmar.evaluate import (
+from ucmar.checkpoint_evaluation import (
     IncompatibleCheckpointError,
     default_out_dir,
     evaluate_checkpoint,

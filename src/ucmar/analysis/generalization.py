@@ -20,7 +20,7 @@ that of training, and the horizon grows with the map: side and ``max_steps`` tim
 side margin scale instead of the side. With ``scale_env=keep`` the trained map and
 horizon are kept (where N agents do not fit, that cell is skipped with a note).
 
-The evaluations are those of :func:`ucmar.evaluate.evaluate_checkpoint` on
+The evaluations are those of :func:`ucmar.checkpoint_evaluation.evaluate_checkpoint` on
 ``episodes`` held-out episodes (eval seed ``seed``, default: each run's ``eval.seed``).
 They are cached in ``<run>/eval/<family>_n<N>/`` (``eval_summary.json`` +
 ``eval_episodes.csv``, what ``python -m ucmar.evaluate`` writes): an existing evaluation
@@ -128,7 +128,7 @@ def evaluation_rows(run, env: dict, *, episodes: int, seed: int | None, evaluate
         if not run.checkpoint.is_file():
             return None, f"no checkpoint.pt in {run.path}", ""
         from ucmar.config import ConfigError
-        from ucmar.evaluate import EVAL_SUMMARY, env_label, evaluate_checkpoint
+        from ucmar.checkpoint_evaluation import EVAL_SUMMARY, env_label, evaluate_checkpoint
         from ucmar.training.checkpoint import CheckpointError
 
         found = run.path / "eval" / env_label(env)
@@ -349,7 +349,7 @@ def main(argv=None):
     seed_text = "each run's eval.seed" if args.seed is None else f"eval seed {args.seed}"
     intro = (f"Evaluations: {args.episodes} held-out episodes per run and setting "
              f"({seed_text}), decentralised (actor only, hard gate), via "
-             "`ucmar.evaluate.evaluate_checkpoint`, cached in `<run>/eval/`.\n\n"
+             "`ucmar.checkpoint_evaluation.evaluate_checkpoint`, cached in `<run>/eval/`.\n\n"
              + C.AGGREGATION_NOTE)
     if "ood" in args.parts:
         rows, panels, secs, counts = ood(runs, args, notes)
