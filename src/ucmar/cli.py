@@ -9,12 +9,13 @@ failures too.
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from collections.abc import Callable, Mapping
 from typing import Any, TypeVar
 
-from ucmar.errors import exit_code, one_line
+from ucmar.errors import BadInputError, exit_code, one_line
 
 T = TypeVar("T")
 DEBUG_ENV = "UCMAR_DEBUG"
@@ -22,6 +23,13 @@ _DEBUG_ARGS = {"debug=true": True, "debug=false": False, "--debug": True}
 # the metrics of the summary tables, in this order
 SUMMARY_METRICS = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions",
                    "gate_rate", "messages_per_agent_step")
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """``argparse`` with a one-line error (``prog: error: ...; see --help``), exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}; see --help\n")
 
 
 def pop_debug(argv: list[str]) -> bool:
@@ -50,6 +58,21 @@ def run_command(fn: Callable[[], T], *, debug: bool = False,
             raise
         print(f"error: {one_line(exc)}", file=sys.stderr)
         raise SystemExit(code) from None
+
+
+def command(main: Callable[[], Any], *,
+            bad_input: tuple[type[Exception], ...] = ()) -> None:
+    """Run a plain (argparse) command's ``main()`` with the debug switch and the error path;
+    exceptions of ``bad_input`` count as bad input (exit 2) with their own message."""
+    debug = pop_debug(sys.argv)
+
+    def call():
+        try:
+            return main()
+        except bad_input as exc:
+            raise BadInputError(str(exc)) from exc
+
+    run_command(call, debug=debug)
 
 
 def print_summary_table(title: str, table: Mapping[str, Mapping[str, Any]],

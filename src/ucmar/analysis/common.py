@@ -34,6 +34,7 @@ from pathlib import Path
 import yaml
 
 from ucmar.metrics import METRICS, mean_and_interval
+from ucmar.run_files import is_finite
 
 RESULTS_JSON = "results.json"
 EVAL_CSV = "eval_episodes.csv"
@@ -116,8 +117,7 @@ def read_csv_rows(path: str | Path) -> list[dict]:
         return [{k: _num(v) for k, v in row.items()} for row in csv.DictReader(fh)]
 
 
-def finite(x) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+finite = is_finite  # the one is-finite test (ucmar.run_files), under its analysis name
 
 
 def env_family(env: dict) -> str:
@@ -463,7 +463,9 @@ def boolean(text: str) -> bool:
 def make_parser(name: str, doc: str | None) -> argparse.ArgumentParser:
     """The options every analysis takes. Arguments are written ``key=value`` (as for the
     Hydra apps) or ``--key value``."""
-    p = argparse.ArgumentParser(
+    from ucmar.cli import ArgumentParser  # one-line errors
+
+    p = ArgumentParser(
         prog=f"python -m ucmar.analysis.{name}",
         description=(doc or "").strip().splitlines()[0] if doc else None,
         epilog="Arguments may be given as key=value (runs=multirun/reduced out=figs) or as "

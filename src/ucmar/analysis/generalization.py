@@ -127,8 +127,8 @@ def evaluation_rows(run, env: dict, *, episodes: int, seed: int | None, evaluate
             return None, "no matching evaluation (evaluate=false)", ""
         if not run.checkpoint.is_file():
             return None, f"no checkpoint.pt in {run.path}", ""
-        from ucmar.config import ConfigError
         from ucmar.checkpoint_evaluation import EVAL_SUMMARY, env_label, evaluate_checkpoint
+        from ucmar.config import ConfigError
         from ucmar.training.checkpoint import CheckpointError
 
         found = run.path / "eval" / env_label(env)
@@ -392,4 +392,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument

@@ -11,6 +11,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from ucmar.run_files import is_finite  # noqa: E402
+
 CURVES = (
     ("reward", "reward / agent-step"),
     ("success_rate", "success rate (train episodes)"),
@@ -45,7 +47,7 @@ def _num(v):
 def plot_training_curves(csv_path: str | Path, out_png: str | Path, title: str = "") -> Path:
     """A grid of training curves against frames; metrics a run lacks are left out."""
     rows = read_csv(csv_path)
-    present = [(k, label) for k, label in CURVES if any(_finite(r.get(k)) for r in rows)]
+    present = [(k, label) for k, label in CURVES if any(is_finite(r.get(k)) for r in rows)]
     cols = 3
     nrows = max(1, math.ceil(len(present) / cols))
     fig, axes = plt.subplots(nrows, cols, figsize=(4 * cols, 2.8 * nrows), squeeze=False)
@@ -63,10 +65,6 @@ def plot_training_curves(csv_path: str | Path, out_png: str | Path, title: str =
     fig.tight_layout()
     out_png = Path(out_png)
     return save_figure(fig, out_png)
-
-
-def _finite(v) -> bool:
-    return isinstance(v, float) and math.isfinite(v)
 
 
 def radar(ax, axis_labels, series: dict, styles: dict | None = None, title: str = "",

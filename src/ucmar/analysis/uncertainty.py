@@ -204,4 +204,6 @@ def _plot(data, fams, out_png: Path, args) -> Path:
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument

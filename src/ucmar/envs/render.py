@@ -144,13 +144,12 @@ def render_map_instance(instance, path: str | os.PathLike | None = None,
 def main(argv=None) -> None:
     """``python -m ucmar.envs.render FAMILY [--agents N] [--seed S] [--out PNG] [k=v ...]``:
     draw one instance of a map family (options as ``key=value``, e.g. ``density=0.2``)."""
-    import argparse
-
     import yaml
 
+    from ucmar.cli import ArgumentParser
     from ucmar.envs.maps import generate
 
-    parser = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
+    parser = ArgumentParser(description=main.__doc__.splitlines()[0])
     parser.add_argument("family")
     parser.add_argument("--agents", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
@@ -158,8 +157,16 @@ def main(argv=None) -> None:
     parser.add_argument("--out", default=None, help="default: <family>.png")
     parser.add_argument("options", nargs="*", help="generator options as key=value")
     args = parser.parse_intermixed_args(argv)
-    options = dict(o.split("=", 1) for o in args.options)
-    options = {k: yaml.safe_load(v) for k, v in options.items()}
+    options = {}
+    for option in args.options:
+        key, sep, text = option.partition("=")
+        if not sep or not key:
+            raise ValueError(f"option {option!r} is not valid; expected key=value "
+                             "(e.g. density=0.2)")
+        try:
+            options[key] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"option {option!r}: the value does not parse ({exc})") from exc
     inst = generate(args.family, args.agents, seed=args.seed, size=args.size, **options)
     out = args.out or f"{args.family}.png"
     render_map_instance(inst, out, title=f"{inst.name} ({inst.height}x{inst.width})")
@@ -167,4 +174,6 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument
