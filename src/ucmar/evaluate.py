@@ -23,6 +23,7 @@ an exit code (:mod:`ucmar.errors`: 2 bad input, 4 I/O); ``debug=true`` shows the
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import hydra
 import torch
@@ -54,11 +55,13 @@ class EvaluateConfig:
     num_threads: int | None = None
 
 
+# absolute, so that the app also finds it when called in-process (not as __main__)
+CONF_DIR = str(Path(__file__).resolve().parent / "conf")
 _cs = ConfigStore.instance()
 _cs.store(name="base_evaluate", node=EvaluateConfig)
 
 
-@hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
+@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="evaluate")
 def main(cfg: DictConfig) -> float:
     debug = hydra_app.mark_entered()
     c = OmegaConf.to_container(cfg, resolve=True)

@@ -11,6 +11,7 @@ existing run's record is never rewritten.
 
 from __future__ import annotations
 
+import io
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -88,13 +89,50 @@ def command(hydra_main: Callable[[], Any], argv: list[str] | None = None) -> Non
 
     Takes the debug switch out of the arguments (Hydra would refuse it) and maps Hydra's
     own refusals of the command line (an unknown key, a value of the wrong type: Hydra
-    prints them and exits 1 before the app starts) to the bad-input code 2.
+    prints them and exits 1 before the app starts) to one line and the bad-input code 2.
     """
     argv = sys.argv if argv is None else argv
     _State.debug, _State.entered = pop_debug(argv), False
+    real, held = sys.stderr, _HeldStderr(sys.stderr)
+    sys.stderr = held
     try:
         hydra_main()
     except SystemExit as exc:
-        if exc.code == EXIT_BUG and not _State.entered:
+        if exc.code == EXIT_BUG and not _State.entered and not _State.debug:
+            print(f"error: {held.summary()}", file=real)
             raise SystemExit(EXIT_BAD_INPUT) from None
+        held.release()
         raise
+    finally:
+        sys.stderr = real
+    held.release()
+
+
+class _HeldStderr(io.TextIOBase):
+    """Holds what is written to stderr until the task function starts (then passes it
+    through), so that Hydra's several-line report of a bad override becomes one line."""
+
+    def __init__(self, real):
+        self.real, self.parts = real, []
+
+    def write(self, text: str) -> int:
+        if _State.entered:
+            self.release()
+            return self.real.write(text)
+        self.parts.append(text)
+        return len(text)
+
+    def flush(self) -> None:
+        self.real.flush()
+
+    def release(self) -> None:
+        if self.parts:
+            self.real.write("".join(self.parts))
+            self.parts = []
+
+    def summary(self) -> str:
+        """Hydra's report on one line (its first three lines, without the HYDRA_FULL_ERROR
+        hint)."""
+        lines = [line.strip() for line in "".join(self.parts).splitlines()
+                 if line.strip() and "HYDRA_FULL_ERROR" not in line]
+        return "; ".join(lines[:3]) or "the command line could not be parsed"

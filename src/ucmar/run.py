@@ -32,9 +32,11 @@ from ucmar.cli import run_command
 from ucmar.config import ExperimentConfig
 
 ConfigStore.instance().store(name="base_config", node=ExperimentConfig)
+# absolute, so that the app also finds it when called in-process (not as __main__)
+CONF_DIR = str(Path(__file__).resolve().parent / "conf")
 
 
-@hydra.main(version_base="1.3", config_path="conf", config_name="config")
+@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
 def main(cfg: DictConfig) -> float:
     debug = hydra_app.mark_entered()
     from ucmar.preflight import check_experiment
