@@ -11,13 +11,13 @@ from dataclasses import replace
 import pytest
 
 from ucmar.analysis import generalization, strategies
-from ucmar.config import ConfigError, EnvConfig
 from ucmar.checkpoint_evaluation import (
     IncompatibleCheckpointError,
     default_out_dir,
     evaluate_checkpoint,
     interface_mismatches,
 )
+from ucmar.config import ConfigError, EnvConfig
 from ucmar.training.checkpoint import CheckpointError, load_checkpoint
 
 
