@@ -11,6 +11,7 @@ or :class:`~ucmar.training.checkpoint.CheckpointError` (exit code 2).
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 from ucmar import run_files
@@ -52,22 +53,28 @@ def as_dict_reward(env: EnvConfig) -> dict:
 def check_run_dir(cfg: ExperimentConfig) -> None:
     """A folder holding a run is only resumed, with a checkpoint of the same config."""
     run_dir = Path(cfg.run_dir)
-    if not cfg.resume:
-        if run_files.holds_run(run_dir):
-            raise ConfigError(f"{str(run_dir)!r} already holds a run; resume=true continues "
-                              "it, or choose another directory (hydra.run.dir=...)")
-        return
+    refuse_existing_run(run_dir, cfg.resume)
     checkpoint = run_dir / run_files.CHECKPOINT
-    if checkpoint.is_file():
+    if cfg.resume and checkpoint.is_file():
         state = load_checkpoint(checkpoint)
         check_compatible(state["config"], as_dict(cfg), RESUME_SECTIONS, "the resumed run")
+
+
+def refuse_existing_run(run_dir: Path, resume: bool) -> None:
+    """:class:`ConfigError` when ``run_dir`` holds a run and ``resume`` is false."""
+    if not resume and run_files.holds_run(run_dir):
+        raise ConfigError(f"{str(run_dir)!r} already holds a run; resume=true continues it, "
+                          "or choose another directory (hydra.run.dir=...)")
+
+
+def planned_iterations(algo) -> int:
+    """The number of iterations of a run: ``ceil(total_frames / (num_envs * rollout_steps))``."""
+    return math.ceil(algo.total_frames / (algo.num_envs * algo.rollout_steps))
 
 
 def finished_run_summary(cfg: ExperimentConfig) -> dict | None:
     """The ``results.json`` of a run that ``cfg`` resumes and that had finished (its
     checkpoint covers every iteration), else ``None``: such a run has nothing to redo."""
-    from ucmar.training.loop import planned_iterations
-
     run_dir = Path(cfg.run_dir)
     results, checkpoint = run_dir / run_files.RESULTS_JSON, run_dir / run_files.CHECKPOINT
     if not (cfg.resume and results.is_file() and checkpoint.is_file()):

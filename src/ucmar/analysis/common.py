@@ -33,13 +33,15 @@ from pathlib import Path
 
 import yaml
 
+from ucmar import run_files
 from ucmar.metrics import METRICS, mean_and_interval
 from ucmar.run_files import is_finite
 
-RESULTS_JSON = "results.json"
-EVAL_CSV = "eval_episodes.csv"
-METRICS_CSV = "metrics.csv"
-EVAL_SUMMARY = "eval_summary.json"
+# the run directory's file names, from their one home
+RESULTS_JSON = run_files.RESULTS_JSON
+EVAL_CSV = run_files.EVAL_EPISODES_CSV
+METRICS_CSV = run_files.METRICS_CSV
+EVAL_SUMMARY = run_files.EVAL_SUMMARY_JSON
 FAMILIES = ("random", "mazes", "warehouse")
 RADAR_METRICS = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions")
 RADAR_FLOOR = 0.15

@@ -6,7 +6,6 @@ policy that :func:`ucmar.strategies.build_policy` builds from the config.
 
 from __future__ import annotations
 
-import math
 import random
 import time
 from pathlib import Path
@@ -18,11 +17,12 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType
 
 from ucmar import keys, run_files
-from ucmar.config import ConfigError, ExperimentConfig, as_dict, to_dataclass, validate
+from ucmar.config import ExperimentConfig, as_dict, to_dataclass, validate
 from ucmar.errors import DivergedError
 from ucmar.evaluation import make_env_from_config, with_policy_transforms
 from ucmar.losses.objective import UcmarLoss, masked_mean
 from ucmar.metrics import episode_metrics, message_degree
+from ucmar.preflight import planned_iterations, refuse_existing_run
 from ucmar.strategies import Policy, build_policy
 from ucmar.training.advantages import compute_advantages, penalise_communication
 from ucmar.training.checkpoint import (
@@ -37,11 +37,6 @@ from ucmar.training.checkpoint import (
 )
 from ucmar.training.divergence import DivergenceReport
 from ucmar.training.logging import RunLogger, check_backend
-
-
-def planned_iterations(algo) -> int:
-    """The number of iterations of a run: ``ceil(total_frames / (num_envs * rollout_steps))``."""
-    return math.ceil(algo.total_frames / (algo.num_envs * algo.rollout_steps))
 
 
 class NonFiniteLossError(DivergedError):
@@ -83,9 +78,7 @@ def train(cfg) -> tuple[Policy, dict]:
     frames_per_batch = algo.num_envs * algo.rollout_steps
     iterations = planned_iterations(algo)
     start, checkpoint_path = 0, run_dir / CHECKPOINT_NAME
-    if not cfg.resume and run_files.holds_run(run_dir):
-        raise ConfigError(f"{str(run_dir)!r} already holds a run; resume=true continues it, "
-                          "or choose another directory (hydra.run.dir=...)")
+    refuse_existing_run(run_dir, cfg.resume)
     state = None
     if cfg.resume and checkpoint_path.is_file():
         state = load_checkpoint(checkpoint_path)
