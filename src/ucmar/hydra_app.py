@@ -30,6 +30,7 @@ class _State:
     debug = False
     entered = False  # the task function was reached (Hydra composed the config)
     new_folders: list[Path] = []
+    held: _HeldStderr | None = None
 
 
 class NewFolderRecorder(Callback):
@@ -79,8 +80,11 @@ def write_hydra_record(run_dir: Path, cfg: DictConfig) -> None:
 
 
 def mark_entered() -> bool:
-    """Called first by a task function; returns the debug switch."""
+    """Called first by a task function: gives stderr back; returns the debug switch."""
     _State.entered = True
+    if _State.held is not None:
+        _State.held.release()
+        sys.stderr = _State.held.real
     return _State.debug
 
 
@@ -93,8 +97,8 @@ def command(hydra_main: Callable[[], Any], argv: list[str] | None = None) -> Non
     """
     argv = sys.argv if argv is None else argv
     _State.debug, _State.entered = pop_debug(argv), False
-    real, held = sys.stderr, _HeldStderr(sys.stderr)
-    sys.stderr = held
+    real = sys.stderr
+    sys.stderr = _State.held = held = _HeldStderr(real)
     try:
         hydra_main()
     except SystemExit as exc:
@@ -104,7 +108,7 @@ def command(hydra_main: Callable[[], Any], argv: list[str] | None = None) -> Non
         held.release()
         raise
     finally:
-        sys.stderr = real
+        sys.stderr, _State.held = real, None
     held.release()
 
 
@@ -124,6 +128,12 @@ class _HeldStderr(io.TextIOBase):
 
     def flush(self) -> None:
         self.real.flush()
+
+    def fileno(self) -> int:
+        return self.real.fileno()
+
+    def isatty(self) -> bool:
+        return self.real.isatty()
 
     def release(self) -> None:
         if self.parts:

@@ -43,11 +43,14 @@ def main(cfg: DictConfig) -> float:
 
     experiment = run_command(lambda: check_experiment(cfg), debug=debug,
                              on_failure=hydra_app.remove_new_folders)
-    hydra_app.write_hydra_record(Path(HydraConfig.get().runtime.output_dir), cfg)
 
-    from ucmar.pipeline import run_experiment
+    def record_and_run() -> dict:
+        from ucmar.pipeline import run_experiment
 
-    results = run_command(lambda: run_experiment(experiment), debug=debug)
+        hydra_app.write_hydra_record(Path(HydraConfig.get().runtime.output_dir), cfg)
+        return run_experiment(experiment)
+
+    results = run_command(record_and_run, debug=debug)
     return results["eval"]["success_rate"][0]
 
 
