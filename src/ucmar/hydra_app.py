@@ -40,7 +40,7 @@ class NewFolderRecorder(Callback):
         _State.new_folders = _missing_folders(Path(str(config.hydra.run.dir)))
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        _State.new_folders = []  # each job's own folder is checked when it is refused
+        _State.new_folders = _missing_folders(Path(str(config.hydra.sweep.dir)))
 
 
 def _missing_folders(path: Path) -> list[Path]:
@@ -54,17 +54,33 @@ def _missing_folders(path: Path) -> list[Path]:
 
 
 def remove_new_folders() -> None:
-    """Remove the still-empty folders this call created for its run (see module doc)."""
-    runtime = Path(HydraConfig.get().runtime.output_dir)
-    folders = _State.new_folders
-    if not folders or folders[0] != runtime.absolute():
-        # multirun, or another folder than recorded: the job's own folder, if left empty
-        folders = [runtime] if HydraConfig.get().mode.name == "MULTIRUN" else []
+    """Remove the still-empty folders this call created for its run (see module doc).
+
+    In a multirun: the job's own folder if it is empty, and the sweep folder (with Hydra's
+    ``multirun.yaml``) if this call created it and nothing else is in it yet."""
+    runtime = Path(HydraConfig.get().runtime.output_dir).absolute()
+    folders = list(_State.new_folders)
+    if HydraConfig.get().mode.name == "MULTIRUN":
+        _remove_empty(runtime)
+        sweep = runtime.parent
+        if folders and folders[0] == sweep and {p.name for p in sweep.iterdir()} == {
+                "multirun.yaml"}:
+            (sweep / "multirun.yaml").unlink()
+        else:
+            return
+    elif not folders or folders[0] != runtime:
+        return
     for folder in folders:
-        try:
-            folder.rmdir()  # only an empty folder goes
-        except OSError:
+        if not _remove_empty(folder):
             break
+
+
+def _remove_empty(folder: Path) -> bool:
+    try:
+        folder.rmdir()  # only an empty folder goes
+    except OSError:
+        return False
+    return True
 
 
 def write_hydra_record(run_dir: Path, cfg: DictConfig) -> None:

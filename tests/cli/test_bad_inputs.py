@@ -110,3 +110,13 @@ def test_a_refused_run_keeps_an_existing_empty_folder(invoke, tmp_path):
     target.mkdir()
     result = invoke(run.command, [*TINY, "seed=-1", f"hydra.run.dir={target}"], tmp_path)
     assert result.code == 2 and target.is_dir()
+
+
+def test_a_refused_multirun_removes_its_job_and_sweep_folders(invoke, tmp_path):
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    result = invoke(run.command, ["-m", *TINY, "seed=-1,-2", f"hydra.sweep.dir={cwd}/sweep"],
+                    cwd)
+    assert result.code == 2
+    assert "seed=-1 is not valid" in result.err and "Traceback" not in result.err
+    assert tree(cwd) == {}
