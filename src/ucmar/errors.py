@@ -7,7 +7,7 @@ Every command ends an expected failure with one line and one of these codes
 code      meaning
 ========  ====================================================================
 0         success
-1         a bug (a traceback), or Hydra's own report of an override it cannot parse
+1         a bug (a traceback; Hydra's own refusal of an override is mapped to 2)
 2         bad input: a config value, an env argument, a checkpoint, a run folder
 3         training diverged (a non-finite loss, gradient or parameter)
 4         I/O: a file could not be read or written (the file and the OS error)
