@@ -39,7 +39,15 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from ucmar import keys, run_files
-from ucmar.config import ConfigError, EnvConfig, EvalConfig, as_dict, to_dataclass, validate
+from ucmar.config import (
+    ConfigError,
+    EnvConfig,
+    EvalConfig,
+    as_dict,
+    env_label,
+    to_dataclass,
+    validate,
+)
 from ucmar.training.checkpoint import CheckpointError, load_checkpoint
 
 EVAL_SUMMARY = run_files.EVAL_SUMMARY_JSON
@@ -82,16 +90,6 @@ def _flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
-def env_label(env: EnvConfig | dict) -> str:
-    """``<family>_n<N>``, ``file-<map_name>_n<N>`` for maps from a file."""
-    env = asdict(env) if isinstance(env, EnvConfig) else env
-    family = env["family"]
-    name = (env.get("map_options") or {}).get("map_name")
-    if family == "file" and name:
-        family = f"file-{name}"
-    return f"{family}_n{env['num_agents']}"
-
-
 def default_out_dir(checkpoint: str | Path, env: EnvConfig | dict) -> Path:
     return Path(checkpoint).resolve().parent / "eval" / env_label(env)
 
@@ -113,7 +111,7 @@ def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = 
     for an interface mismatch) or :class:`ConfigError` (a bad requested value).
     """
     from ucmar.envs.check import ENV_ARGUMENT_ERRORS
-    from ucmar.evaluation import make_env_from_config
+    from ucmar.envs.factory import make_env_from_config
     from ucmar.strategies import build_policy
 
     path = Path(path)

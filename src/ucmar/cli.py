@@ -1,4 +1,4 @@
-"""What every command shares: the one error path, the debug switch, the summary table.
+"""What every command shares: the one error path, the debug switch, one-line usage errors.
 
 The error path (:func:`run_command`): an expected failure (:mod:`ucmar.errors`: bad input,
 divergence, an ``OSError``) prints ``error: <one line>`` on stderr and exits with its code;
@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 from ucmar.errors import BadInputError, exit_code, one_line
@@ -20,9 +20,6 @@ from ucmar.errors import BadInputError, exit_code, one_line
 T = TypeVar("T")
 DEBUG_ENV = "UCMAR_DEBUG"
 _DEBUG_ARGS = {"debug=true": True, "debug=false": False, "--debug": True}
-# the metrics of the summary tables, in this order
-SUMMARY_METRICS = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions",
-                   "gate_rate", "messages_per_agent_step")
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -73,20 +70,3 @@ def command(main: Callable[[], Any], *,
             raise BadInputError(str(exc)) from exc
 
     run_command(call, debug=debug)
-
-
-def print_summary_table(title: str, table: Mapping[str, Mapping[str, Any]],
-                        footer: str | None = None) -> None:
-    """``title``, then one line per policy: ``metric=mean [low, high]`` for each of
-    :data:`SUMMARY_METRICS` it has (``table``: ``{policy: {metric: (mean, low, high)}}``)."""
-    print(f"\n{title}")
-    for policy, summary in table.items():
-        cells = [f"{n}={_num(summary[n][0])} [{_num(summary[n][1])}, {_num(summary[n][2])}]"
-                 for n in SUMMARY_METRICS if n in summary]
-        print(f"  {policy:>15}: " + "  ".join(cells))
-    if footer:
-        print(footer)
-
-
-def _num(x) -> str:
-    return "nan" if x is None else f"{x:.3f}"

@@ -31,9 +31,10 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from ucmar import hydra_app
-from ucmar.checkpoint_evaluation import env_label, evaluate_checkpoint
-from ucmar.cli import print_summary_table, run_command
-from ucmar.config import ConfigError, EnvConfig
+from ucmar.checkpoint_evaluation import evaluate_checkpoint
+from ucmar.cli import run_command
+from ucmar.config import ConfigError, EnvConfig, env_label
+from ucmar.summary_table import print_summary_table
 
 
 @dataclass

@@ -8,17 +8,14 @@ from pathlib import Path
 import torch
 
 from ucmar import run_files
-from ucmar.cli import print_summary_table
 from ucmar.config import as_dict
-from ucmar.evaluation import (
-    AStarPolicy,
-    UniformRandomPolicy,
-    evaluate_policy,
-    make_env_from_config,
-)
+from ucmar.envs.factory import make_env_from_config
+from ucmar.evaluation import AStarPolicy, UniformRandomPolicy, evaluate_policy
+from ucmar.figures import plot_training_curves
 from ucmar.modules import hard_gates
 from ucmar.preflight import finished_run_summary
-from ucmar.training.loop import setup, train
+from ucmar.summary_table import print_summary_table
+from ucmar.training.loop import setup, train_prepared
 
 
 def export_actor(policy, path: Path) -> None:
@@ -50,7 +47,7 @@ def run_experiment(cfg) -> dict:
     if finished is not None:  # resuming a finished run: nothing to redo, nothing rewritten
         _print_summary(finished)
         return finished
-    policy, last = train(cfg)
+    policy, last_row = train_prepared(cfg, run_dir)
     ev = cfg.eval
     results = {cfg.comm.name: evaluate_policy(
         policy.actor, cfg.env, episodes=ev.episodes, num_envs=ev.num_envs, seed=ev.seed,
@@ -66,12 +63,11 @@ def run_experiment(cfg) -> dict:
     export_actor(policy, run_dir / run_files.POLICY)
     summary = {
         "strategy": cfg.comm.name, "env": as_dict(cfg)["env"], "seed": cfg.seed,
-        "eval_episodes": ev.episodes, "eval_seed": ev.seed, "train_last": last,
+        "eval_episodes": ev.episodes, "eval_seed": ev.seed, "train_last": last_row,
         "eval": results[cfg.comm.name].summary,
         "references": {k: v.summary for k, v in results.items() if k != cfg.comm.name},
     }
     run_files.write_json(run_dir / run_files.RESULTS_JSON, summary)
-    from ucmar.analysis.plots import plot_training_curves
     from ucmar.envs.render import render_map_instance
 
     sample = make_env_from_config(cfg.env, num_envs=None, seed=ev.seed, split="eval")

@@ -2,7 +2,8 @@
 
 :func:`check_experiment` validates the config (ranges, choices, seeds, threads, finite
 numbers: :func:`ucmar.config.validate`), the logger backend, the env arguments (by
-building the env's first train and eval instances: :mod:`ucmar.envs.check`) and the run
+building the env's first train and eval instances: :mod:`ucmar.envs.check`), the policy
+(a registered strategy, built once) and the run
 folder (a folder holding a run is only resumed; a resumed checkpoint must be readable,
 finite and made by the same config). Each failure is a :class:`~ucmar.config.ConfigError`
 or :class:`~ucmar.training.checkpoint.CheckpointError` (exit code 2).
@@ -25,8 +26,23 @@ def check_experiment(cfg) -> ExperimentConfig:
     cfg = validate(to_dataclass(cfg))
     check_backend(cfg.logger)
     check_env(cfg.env, train_seed=cfg.seed, eval_seed=cfg.eval.seed)
+    check_policy(cfg)
     check_run_dir(cfg)
     return cfg
+
+
+def check_policy(cfg: ExperimentConfig) -> None:
+    """Build the strategy's policy once (a registered ``comm.name``, parts that fit
+    together); :class:`ConfigError` otherwise. Training seeds torch afterwards, so this
+    draws nothing a run would see."""
+    from ucmar.strategies import build_policy
+
+    try:
+        build_policy(cfg.comm, cfg.model, 2 * cfg.env.obs_radius + 1)
+    except ConfigError:
+        raise
+    except ValueError as exc:
+        raise ConfigError(f"comm/model: {exc}") from exc
 
 
 def check_env(env: EnvConfig, *, train_seed: int, eval_seed: int) -> None:
