@@ -4,7 +4,7 @@ value, no traceback and no file written (run in-process: one Hydra call per case
 from pathlib import Path
 
 import pytest
-from conftest import TINY, tree
+from cli_helpers import TINY, tree
 
 from ucmar import run
 

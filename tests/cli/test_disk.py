@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 
 import pytest
-from conftest import TINY
+from cli_helpers import TINY
 
 from ucmar import run, run_files
 from ucmar.training.checkpoint import load_checkpoint, save_checkpoint

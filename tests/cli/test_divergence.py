@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import TINY
+from cli_helpers import TINY
 
 from ucmar import run
 from ucmar.errors import DivergedError

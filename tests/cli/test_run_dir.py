@@ -6,7 +6,7 @@ import stat
 from dataclasses import replace
 
 import pytest
-from conftest import TINY, tree
+from cli_helpers import TINY, tree
 
 from ucmar import run, run_files
 from ucmar.training import loop
