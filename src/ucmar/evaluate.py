@@ -31,7 +31,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from ucmar import hydra_app
-from ucmar.checkpoint_evaluation import evaluate_checkpoint
+from ucmar.checkpoint_evaluation import evaluate_checkpoint, load_for_evaluation
 from ucmar.cli import run_command
 from ucmar.config import ConfigError, EnvConfig, env_label
 from ucmar.summary_table import print_summary_table
@@ -54,6 +54,10 @@ class EvaluateConfig:
     out: str | None = None
     eval: EvalOptions = field(default_factory=EvalOptions)
     num_threads: int | None = None
+    # a POGEMA-benchmark experiment file and its limits (ucmar.integrations.benchmark)
+    benchmark: str | None = None
+    benchmark_agents: list[int] | None = None
+    benchmark_maps: int | None = None
 
 
 # absolute, so that the app also finds it when called in-process (not as __main__)
@@ -66,18 +70,29 @@ _cs.store(name="base_evaluate", node=EvaluateConfig)
 def main(cfg: DictConfig) -> float:
     debug = hydra_app.mark_entered()
     c = OmegaConf.to_container(cfg, resolve=True)
+    if c.get("benchmark"):
+        from ucmar.integrations.benchmark import main as benchmark_main
+
+        return run_command(lambda: benchmark_main(_with_threads(c), load_for_evaluation),
+                           debug=debug)
     summary = run_command(lambda: _evaluate(c), debug=debug)
     _print(summary)
     return summary["eval"]["success_rate"][0]
 
 
-def _evaluate(c: dict) -> dict:
+def _with_threads(c: dict) -> dict:
+    """``c`` after applying its ``num_threads`` (null: torch's default, else >= 1)."""
     threads = c.get("num_threads")
     if threads is not None:
         if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
             raise ConfigError(f"num_threads={threads!r} is not valid; expected null (torch's "
                               "default) or an integer >= 1")
         torch.set_num_threads(threads)
+    return c
+
+
+def _evaluate(c: dict) -> dict:
+    _with_threads(c)
     return evaluate_checkpoint(
         c["checkpoint"], c.get("env"), c["episodes"], num_agents=c.get("num_agents"),
         seed=c["eval"]["seed"], num_envs=c["eval"]["num_envs"], greedy=c["eval"]["greedy"],

@@ -10,6 +10,7 @@ Names (relative to the run directory)::
     policy.pt            the decentralised actor alone
     diverged.json        written only when training diverged: the iteration and the cause
     figures/map.png, figures/training_curves.png
+    policy.pt2, figures/episode.gif   (written by :mod:`ucmar.integrations.run_outputs`)
     .hydra/              Hydra's record of the command (written once, by ``ucmar.run``)
 
 Writing: every file is written atomically (:func:`write_bytes`): a temporary file
