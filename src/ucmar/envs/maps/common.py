@@ -314,7 +314,8 @@ def sample_starts_goals(obstacles, num_agents: int, rng: np.random.Generator,
                 f"num_agents={n} cannot be placed: the start pool ({int(s_mask.sum())} cells) "
                 f"and the goal pool ({int(g_mask.sum())} cells) lie in different connected "
                 f"components, so no start can reach enough goals (the best component hosts "
-                f"{best} agents); connect the pools, or expected num_agents <= {best}")
+                f"{best} agents); connect the pools"
+                + (f", or expected num_agents <= {best}" if best else ""))
         raise ValueError(f"num_agents={n} is too many for this map: its best connected "
                          f"component holds at most {best} agents ({int(s_mask.sum())} start "
                          f"cells, {int(g_mask.sum())} goal cells, {int((~obs).sum())} free cells "
