@@ -14,6 +14,7 @@ from pathlib import Path
 import matplotlib
 
 from ucmar.csv_rows import read_csv_rows
+from ucmar.run_files import is_finite
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -41,7 +42,7 @@ def plot_training_curves(csv_path: str | Path, out_png: str | Path, title: str =
     """A grid of training curves (:data:`CURVES`) against frames from a run's
     ``metrics.csv``; metrics a run lacks are left out."""
     rows = read_csv_rows(csv_path)
-    present = [(k, label) for k, label in CURVES if any(_finite(r.get(k)) for r in rows)]
+    present = [(k, label) for k, label in CURVES if any(is_finite(r.get(k)) for r in rows)]
     cols = 3
     nrows = max(1, math.ceil(len(present) / cols))
     fig, axes = plt.subplots(nrows, cols, figsize=(4 * cols, 2.8 * nrows), squeeze=False)
@@ -58,7 +59,3 @@ def plot_training_curves(csv_path: str | Path, out_png: str | Path, title: str =
         fig.suptitle(title)
     fig.tight_layout()
     return save_figure(fig, out_png)
-
-
-def _finite(v) -> bool:
-    return isinstance(v, float) and math.isfinite(v)

@@ -15,10 +15,9 @@ from dataclasses import dataclass
 
 from ucmar.analysis.runs import Run
 from ucmar.metrics import METRICS, mean_and_interval
+from ucmar.run_files import is_finite
 
-
-def finite(x) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+finite = is_finite  # the one is-finite test (ucmar.run_files), under its analysis name
 
 
 @dataclass(frozen=True)

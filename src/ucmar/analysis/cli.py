@@ -6,6 +6,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from ucmar.cli import ArgumentParser
+
 
 def csv_list(text: str) -> list[str]:
     return [t.strip() for t in str(text).split(",") if t.strip()]
@@ -27,7 +29,7 @@ def boolean(text: str) -> bool:
 def make_parser(name: str, doc: str | None) -> argparse.ArgumentParser:
     """The options every analysis takes. Arguments are written ``key=value`` (as for the
     Hydra apps) or ``--key value``."""
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(  # one-line usage errors, exit 2
         prog=f"python -m ucmar.analysis.{name}",
         description=(doc or "").strip().splitlines()[0] if doc else None,
         epilog="Arguments may be given as key=value (runs=multirun/reduced out=figs) or as "

@@ -20,7 +20,7 @@ that of training, and the horizon grows with the map: side and ``max_steps`` tim
 side margin scale instead of the side. With ``scale_env=keep`` the trained map and
 horizon are kept (where N agents do not fit, that cell is skipped with a note).
 
-The evaluations are those of :func:`ucmar.evaluate.evaluate_checkpoint` on
+The evaluations are those of :func:`ucmar.checkpoint_evaluation.evaluate_checkpoint` on
 ``episodes`` held-out episodes (eval seed ``seed``, default: each run's ``eval.seed``).
 They are cached in ``<run>/eval/<family>_n<N>/`` (``eval_summary.json`` +
 ``eval_episodes.csv``, what ``python -m ucmar.evaluate`` writes): an existing evaluation
@@ -147,8 +147,8 @@ def evaluation_rows(run, env: dict, *, episodes: int, seed: int | None, evaluate
             return None, "no matching evaluation (evaluate=false)", ""
         if not run.checkpoint.is_file():
             return None, f"no checkpoint.pt in {run.path}", ""
+        from ucmar.checkpoint_evaluation import EVAL_SUMMARY, evaluate_checkpoint
         from ucmar.config import ConfigError, env_label
-        from ucmar.evaluate import EVAL_SUMMARY, evaluate_checkpoint
         from ucmar.training.checkpoint import CheckpointError
 
         found = run.path / "eval" / env_label(env)
@@ -368,7 +368,7 @@ def main(argv=None):
     seed_text = "each run's eval.seed" if args.seed is None else f"eval seed {args.seed}"
     intro = (f"Evaluations: {args.episodes} held-out episodes per run and setting "
              f"({seed_text}), decentralised (actor only, hard gate), via "
-             "`ucmar.evaluate.evaluate_checkpoint`, cached in `<run>/eval/`.\n\n"
+             "`ucmar.checkpoint_evaluation.evaluate_checkpoint`, cached in `<run>/eval/`.\n\n"
              + AGGREGATION_NOTE)
     if "ood" in args.parts:
         rows, panels, secs, counts = ood(runs, args, notes)
@@ -411,4 +411,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument

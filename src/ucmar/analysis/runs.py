@@ -11,14 +11,16 @@ from pathlib import Path
 
 import yaml
 
+from ucmar import run_files
 from ucmar.analysis.methods import method_id
 from ucmar.config import env_name
 from ucmar.csv_rows import read_csv_rows
 
-RESULTS_JSON = "results.json"
-EVAL_CSV = "eval_episodes.csv"
-METRICS_CSV = "metrics.csv"
-EVAL_SUMMARY = "eval_summary.json"
+# the run directory's file names, from their one home
+RESULTS_JSON = run_files.RESULTS_JSON
+EVAL_CSV = run_files.EVAL_EPISODES_CSV
+METRICS_CSV = run_files.METRICS_CSV
+EVAL_SUMMARY = run_files.EVAL_SUMMARY_JSON
 FAMILIES = ("random", "mazes", "warehouse")
 
 

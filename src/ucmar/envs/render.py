@@ -319,13 +319,12 @@ def main(argv=None) -> None:
     draw one instance of a map family (options as ``key=value``, e.g. ``density=0.2``);
     with ``--checkpoint C`` animate checkpoint C's actor on that instance (a GIF, see
     "Animated episodes" in the module docstring)."""
-    import argparse
-
     import yaml
 
+    from ucmar.cli import ArgumentParser
     from ucmar.envs.maps import generate
 
-    parser = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
+    parser = ArgumentParser(description=main.__doc__.splitlines()[0])
     parser.add_argument("family")
     parser.add_argument("--agents", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
@@ -337,8 +336,16 @@ def main(argv=None) -> None:
     parser.add_argument("--sample", action="store_true", help="sampled, not greedy, actions")
     parser.add_argument("options", nargs="*", help="generator options as key=value")
     args = parser.parse_intermixed_args(argv)
-    options = dict(o.split("=", 1) for o in args.options)
-    options = {k: yaml.safe_load(v) for k, v in options.items()}
+    options = {}
+    for option in args.options:
+        key, sep, text = option.partition("=")
+        if not sep or not key:
+            raise ValueError(f"option {option!r} is not valid; expected key=value "
+                             "(e.g. density=0.2)")
+        try:
+            options[key] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"option {option!r}: the value does not parse ({exc})") from exc
     inst = generate(args.family, args.agents, seed=args.seed, size=args.size, **options)
     if args.checkpoint is not None:
         out = args.out or f"{args.family}.gif"
@@ -369,7 +376,7 @@ def _animate_checkpoint(args, inst, options, out) -> int:
 def _load_policy(path):
     """``(config, policy)`` of a training checkpoint (weights loaded, eval mode).
 
-    (Not :func:`ucmar.evaluate.load_for_evaluation`: ucmar.evaluate imports the pipeline,
+    (Not :func:`ucmar.checkpoint_evaluation.load_for_evaluation`: it imports the pipeline,
     which imports this module.)"""
     from ucmar.config import to_dataclass
     from ucmar.strategies import build_policy
@@ -385,4 +392,6 @@ def _load_policy(path):
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument

@@ -414,7 +414,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
                        seed: int | None = None, out: str | Path | None = None) -> dict:
     """Run a checkpoint's actor (and optionally A* and uniform random) on a benchmark file.
 
-    ``load`` is :func:`ucmar.evaluate.load_for_evaluation` (passed in, so that this module
+    ``load`` is :func:`ucmar.checkpoint_evaluation.load_for_evaluation` (passed in, so that this module
     does not import the CLI that calls it). Writes :data:`BENCHMARK_CSV`,
     :data:`BENCHMARK_SUMMARY` and :data:`BENCHMARK_TABLE` to ``out`` (default
     ``<checkpoint's folder>/benchmark/<file stem>/``); returns the summary with ``"rows"``
