@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import torch
@@ -13,6 +14,7 @@ from torch import nn
 from ucmar import keys
 
 ENCODERS = ("cnn", "mlp")
+PRECISIONS = ("fp32", "bf16")
 
 
 class ObservationEncoder(TensorDictModuleBase):
@@ -24,6 +26,12 @@ class ObservationEncoder(TensorDictModuleBase):
     ``kind="mlp"``: ``flatten -> Linear(C S^2 -> d) -> ELU -> Linear(d -> d) -> ELU``, the
     network of TorchRL's multi-agent PPO recipe, about 10x cheaper (for speed comparisons
     and quick experiments).
+
+    Compute path of the CNN (``docs/performance.md``): the convolutions run in channels-last
+    memory format (oneDNN's native layout on CPU: without it every conv call and its backward
+    convert NCHW to a blocked layout and back, about a third of the encoder's time), and
+    :meth:`set_compute` can run the net under bf16 autocast (AMX on CPU) and/or through
+    ``torch.compile``. The output ``z_obs`` is always float32.
 
     Keys:
         in: ``observation`` float ``(*B, N, C, S, S)``.
@@ -55,29 +63,69 @@ class ObservationEncoder(TensorDictModuleBase):
         self.obs_size = obs_size
         if kind not in ENCODERS:
             raise ValueError(f"kind={kind!r} is not valid; expected one of {ENCODERS}")
+        self.kind = kind
+        self.precision = "fp32"
+        self.__dict__["_compiled"] = None  # not a submodule: kept out of state_dict / pickle
         reduced = (obs_size + 1) // 2
         if kind == "cnn":
-            self.net = nn.Sequential(
+            self.net = nn.Sequential(  # in-place ELUs: no conv backward reads their input
                 nn.Conv2d(in_channels, channels, 3, padding=1),
-                nn.ELU(),
+                nn.ELU(inplace=True),
                 nn.Conv2d(channels, channels, 3, stride=2, padding=1),
-                nn.ELU(),
+                nn.ELU(inplace=True),
                 nn.Flatten(),
                 nn.Linear(channels * reduced * reduced, d),
-                nn.ELU(),
-            )
+                nn.ELU(inplace=True),
+            ).to(memory_format=torch.channels_last)
         else:
             self.net = nn.Sequential(
                 nn.Flatten(), nn.Linear(in_channels * obs_size * obs_size, d), nn.ELU(),
                 nn.Linear(d, d), nn.ELU(),
             )
 
+    def set_compute(self, precision: str = "fp32", compile: bool = False) -> None:
+        """Choose how the net runs (the parameters and their values do not change).
+
+        Args:
+            precision: ``"fp32"``, or ``"bf16"`` to run the net under bf16 autocast (its
+                convolutions and linears in bf16, parameters kept in float32).
+            compile: run the net through ``torch.compile`` (dynamic shapes). If compilation
+                fails, a warning is issued once and the net runs eagerly.
+        """
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision={precision!r} is not valid; expected one of "
+                             f"{PRECISIONS}")
+        self.precision = precision
+        self.__dict__["_compiled"] = torch.compile(self.net, dynamic=True) if compile else None
+
+    def __getstate__(self):  # a compiled callable does not pickle; the eager net does
+        state = self.__dict__.copy()
+        state["_compiled"] = None
+        return state
+
+    def _run(self, flat: torch.Tensor) -> torch.Tensor:
+        compiled = self.__dict__.get("_compiled")
+        if compiled is not None:
+            try:
+                return compiled(flat)
+            except Exception as err:  # noqa: BLE001 - any compiler failure falls back to eager
+                warnings.warn(f"torch.compile of the observation encoder failed "
+                              f"({type(err).__name__}: {str(err).splitlines()[0][:200]}); "
+                              "running it eagerly", RuntimeWarning, stacklevel=3)
+                self.__dict__["_compiled"] = None
+        return self.net(flat)
+
     def encode(self, observation: torch.Tensor) -> torch.Tensor:
-        """``(*B, N, C, S, S)`` -> ``(*B, N, d)``."""
+        """``(*B, N, C, S, S)`` -> ``(*B, N, d)`` float32."""
         lead = observation.shape[:-3]
-        dtype = next(self.net.parameters()).dtype
-        flat = observation.reshape(-1, *observation.shape[-3:]).to(dtype)
-        return self.net(flat).reshape(*lead, -1)
+        weight = next(self.net.parameters())
+        flat = observation.reshape(-1, *observation.shape[-3:]).to(weight.dtype)
+        if self.kind == "cnn":
+            flat = flat.contiguous(memory_format=torch.channels_last)
+        with torch.autocast(weight.device.type, dtype=torch.bfloat16,
+                            enabled=self.precision == "bf16"):
+            z = self._run(flat)
+        return z.to(weight.dtype).reshape(*lead, -1)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict.set(self.out_keys[0], self.encode(tensordict.get(self.in_keys[0])))
