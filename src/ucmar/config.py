@@ -95,6 +95,8 @@ class AlgoConfig:
     beta_e: float = 0.01  # entropy bonus weight
     comm_penalty: float = 0.0  # lambda of Eq. 12, per open gate per agent-step
     kappa: float = 1.0  # quantile Huber threshold
+    precision: str = "fp32"  # fp32 | bf16: bf16 autocast of the observation encoder
+    compile: bool = False  # torch.compile the observation encoder (eager on failure)
 
 
 @dataclass
@@ -139,6 +141,8 @@ CHOICES = {
     "comm.teacher.target": ("binary", "soft", "action_flip"),
     "model.recurrent": (None, "gru", "lstm"),
     "model.encoder": ("cnn", "mlp"),
+    "algo.precision": ("fp32", "bf16"),
+    "algo.compile": (False, True),
     "logger.backend": ("csv", "wandb", "tensorboard", "none"),
     "logger.mode": ("offline", "online", "disabled"),
 }

@@ -16,3 +16,5 @@ beta_c: 0.0
 beta_e: 0.01
 comm_penalty: 0.0
 kappa: 1.0
+precision: fp32
+compile: false
