@@ -256,7 +256,8 @@ def side_by_side(args) -> None:
                                     overrides={} if v == "old" else variant_overrides(v))
                         results[v].append(run_worker(spec, sources[v]))
                         print(f"  ({name} N={n} {v}: {results[v][-1]['rate']:.0f} "
-                              f"agent-steps/s, load {os.getloadavg()[0]:.1f})",
+                              f"agent-steps/s, load {os.getloadavg()[0]:.1f}, "
+                              f"ucmar from {results[v][-1]['src']})",
                               file=sys.stderr, flush=True)
                         loads.append(os.getloadavg()[0])
                 rows.append((name, n, flops, results, loads))
