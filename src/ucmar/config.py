@@ -36,6 +36,7 @@ DISTANCES = ("chebyshev", "manhattan", "euclidean")
 TEACHER_TARGETS = ("binary", "soft", "action_flip")
 RECURRENT_CELLS = ("gru", "lstm")
 ENCODERS = ("cnn", "mlp")
+PRECISIONS = ("fp32", "bf16")
 LOGGER_BACKENDS = ("csv", "wandb", "tensorboard", "none")
 LOGGER_MODES = ("offline", "online", "disabled")
 
@@ -136,6 +137,8 @@ class AlgoConfig:
     beta_e: float = 0.01  # entropy bonus weight
     comm_penalty: float = 0.0  # lambda of Eq. 12, per open gate per agent-step
     kappa: float = 1.0  # quantile Huber threshold
+    precision: str = "fp32"  # fp32 | bf16: bf16 autocast of the observation encoder
+    compile: bool = False  # torch.compile the observation encoder (eager on failure)
 
 
 @dataclass
@@ -180,6 +183,8 @@ CHOICES = {
     "comm.teacher.target": TEACHER_TARGETS,
     "model.recurrent": (None, *RECURRENT_CELLS),
     "model.encoder": ENCODERS,
+    "algo.precision": PRECISIONS,
+    "algo.compile": (False, True),
     "logger.backend": LOGGER_BACKENDS,
     "logger.mode": LOGGER_MODES,
 }
