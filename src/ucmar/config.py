@@ -94,7 +94,9 @@ class AlgoConfig:
     beta_c: float = 0.0  # communication regulariser weight (Eq. 38)
     beta_e: float = 0.01  # entropy bonus weight
     comm_penalty: float = 0.0  # lambda of Eq. 12, per open gate per agent-step
-    kappa: float = 1.0  # quantile Huber threshold
+    # quantile Huber threshold, in return units; small, so that the heads learn quantiles
+    # (kappa = 1 with returns of order 1 keeps the loss quadratic: expectiles, biased mean)
+    kappa: float = 0.05
 
 
 @dataclass

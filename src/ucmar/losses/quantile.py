@@ -1,4 +1,17 @@
-"""Quantile Huber loss of QR-DQN (Dabney et al., 2018), the critic loss of paper Eq. 37."""
+"""Quantile Huber loss of QR-DQN (Dabney et al., 2018), the critic loss of paper Eq. 37.
+
+Why the training default is a small ``kappa`` (``algo.kappa``, 0.05): the minimiser of
+``rho_tau`` is the ``tau``-quantile only where ``|u| > kappa``, the linear part. Inside
+``|u| <= kappa`` the loss is the asymmetric square ``|tau - 1[u<0]| u^2 / 2``, whose
+minimiser is the ``tau``-*expectile*. With QR-DQN's ``kappa = 1`` and returns of order 1
+(a goal reward of 1, discounted) nearly every residual lies in the quadratic part, so the
+heads learn expectiles, and their mean ``V_wc = mean_k Q_wc``, which GAE reads, is biased
+towards the median: fitted to a Bernoulli(0.9) return with K = 16 it is 0.817 instead of
+0.9 (``tests/losses/test_quantile_mean.py``). With ``kappa`` well below the gaps between
+the return's atoms the heads are quantiles and their mean is the midpoint rule for
+``E[G] = int_0^1 F^-1(tau) dtau``: exact up to ``O(1/K)`` (0.875 for that Bernoulli,
+``14/16``: two of the sixteen midpoints lie below ``P(G = 0) = 0.1``).
+"""
 
 from __future__ import annotations
 
@@ -22,8 +35,9 @@ def quantile_huber_loss(
     ``u = target - quantile_k``, ``tau_k = (2k - 1) / (2K)``, and the Huber loss
     ``L_kappa(u) = u^2 / 2`` if ``|u| <= kappa`` else ``kappa (|u| - kappa / 2)``.
     As in QR-DQN (their Eq. 10) the Huber term is divided by ``kappa``, which keeps the
-    loss's slope for large ``|u|`` at ``|tau - 1[u<0]|`` whatever ``kappa``; with the default
-    ``kappa = 1`` the division changes nothing. ``kappa = 0`` is the plain quantile
+    loss's slope for large ``|u|`` at ``|tau - 1[u<0]|`` whatever ``kappa``; with
+    ``kappa = 1`` (QR-DQN's value, this function's default) the division changes nothing.
+    Training passes ``algo.kappa`` (see the module docstring for why it is small). ``kappa = 0`` is the plain quantile
     (pinball) loss ``|tau_k - 1[u < 0]| * |u|``. The target is treated as a constant
     (callers pass detached lambda-returns).
 

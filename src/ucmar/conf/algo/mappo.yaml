@@ -15,4 +15,4 @@ beta_g: 1.0
 beta_c: 0.0
 beta_e: 0.01
 comm_penalty: 0.0
-kappa: 1.0
+kappa: 0.05  # quantile Huber threshold (return units); 1.0 = the paper's, biased V_wc
