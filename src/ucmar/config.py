@@ -176,8 +176,12 @@ def as_dict(cfg: ExperimentConfig) -> dict:
     return asdict(cfg)
 
 
-def validate(cfg: ExperimentConfig) -> ExperimentConfig:
-    """Check ranges and choices; raise :class:`ConfigError` naming the first bad value."""
+def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfig:
+    """Check ranges and choices; raise :class:`ConfigError` naming the first bad value.
+
+    ``training=False`` (evaluation of a trained checkpoint) skips the checks that concern
+    collection only (:func:`check_horizon`): evaluation runs whole episodes of any length.
+    """
     from ucmar.envs.maps import MAP_FAMILIES
     from ucmar.strategies import STRATEGIES
 
@@ -224,7 +228,26 @@ def validate(cfg: ExperimentConfig) -> ExperimentConfig:
             f"at most num_envs * rollout_steps = {cfg.algo.num_envs * cfg.algo.rollout_steps}")
     if cfg.device != "cpu" and not cfg.device.startswith("cuda"):
         bad("device", cfg.device, "'cpu' or 'cuda[:N]'")
+    if training:
+        check_horizon(cfg)
     return cfg
+
+
+def check_horizon(cfg: ExperimentConfig) -> None:
+    """Refuse ``env.max_steps > algo.rollout_steps``.
+
+    Training collects with ``reset_at_each_iter=True`` (every iteration starts from fresh
+    episodes, which makes a resumed run identical to an uninterrupted one): an episode
+    longer than one rollout would be cut at ``rollout_steps`` every time, silently, and
+    the agents would never meet the steps beyond it.
+    """
+    if cfg.env.max_steps > cfg.algo.rollout_steps:
+        raise ConfigError(
+            f"env.max_steps={cfg.env.max_steps} is longer than algo.rollout_steps="
+            f"{cfg.algo.rollout_steps}: every iteration starts from fresh episodes, so each "
+            f"episode would be cut at {cfg.algo.rollout_steps} steps; set "
+            f"algo.rollout_steps={cfg.env.max_steps} (or more), or env.max_steps<="
+            f"{cfg.algo.rollout_steps}")
 
 
 def _get(cfg, path: str):

@@ -155,7 +155,7 @@ def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = 
     probe = replace(trained, env=env_cfg,
                     eval=EvalConfig(episodes=episodes, num_envs=num_envs,
                                     seed=0 if seed is None else seed))
-    validate(probe)
+    validate(probe, training=False)
     if seed is not None and (not isinstance(seed, int) or seed < 0):
         raise ConfigError(f"eval.seed={seed!r} is not valid; expected an integer >= 0")
     mismatches = interface_mismatches(asdict(trained.env), asdict(env_cfg))
