@@ -8,7 +8,7 @@ the reference of every field.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
@@ -20,6 +20,9 @@ class RewardSettings:
     step_cost: float = 0.0
     shaping: float = 0.0
     team: bool = False
+    # discount of the shaping potential, gamma Phi(s') - Phi(s); null = algo.gamma (set by
+    # to_dataclass), 1.0 = the plain distance progress d(t-1) - d(t) of before
+    gamma: float | None = None
 
 
 @dataclass
@@ -153,10 +156,20 @@ class ConfigError(ValueError):
 def to_dataclass(cfg: DictConfig | dict | ExperimentConfig) -> ExperimentConfig:
     """An :class:`ExperimentConfig` from a Hydra/OmegaConf config or a plain dict."""
     if isinstance(cfg, ExperimentConfig):
-        return cfg
+        return resolve_shaping_gamma(cfg)
     if isinstance(cfg, DictConfig):
         cfg = OmegaConf.to_container(cfg, resolve=True)
-    return _build(ExperimentConfig, cfg)
+    return resolve_shaping_gamma(_build(ExperimentConfig, cfg))
+
+
+def resolve_shaping_gamma(cfg: ExperimentConfig) -> ExperimentConfig:
+    """``cfg`` with ``env.reward.gamma=null`` replaced by ``algo.gamma`` (a copy; ``cfg``
+    itself if there is nothing to fill): potential-based shaping must use the learner's
+    discount to leave the optimal policy unchanged (Ng et al., 1999)."""
+    if cfg.env.reward.gamma is not None:
+        return cfg
+    reward = replace(cfg.env.reward, gamma=cfg.algo.gamma)
+    return replace(cfg, env=replace(cfg.env, reward=reward))
 
 
 def _build(cls, data: dict):
@@ -209,8 +222,11 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
         bad("comm.selector.radius", sel.radius, "a number >= 0, or null for all agents")
     if sel.top_k is not None and (not isinstance(sel.top_k, int) or sel.top_k < 1):
         bad("comm.selector.top_k", sel.top_k, "an integer >= 1, or null for all in radius")
-    for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "algo.gamma", "algo.gae_lambda"):
+    for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "algo.gamma", "algo.gae_lambda",
+                 "env.reward.gamma"):
         value = _get(cfg, path)
+        if value is None and path == "env.reward.gamma":  # null: algo.gamma
+            continue
         if not 0.0 <= value <= 1.0:
             bad(path, value, "a number in [0, 1]")
     if cfg.comm.teacher.percentile is not None and not 0.0 < cfg.comm.teacher.percentile < 100.0:

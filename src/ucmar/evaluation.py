@@ -14,7 +14,7 @@ first episode of each of its ``num_envs`` slots.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
@@ -26,6 +26,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from ucmar import keys
 from ucmar.config import EnvConfig
 from ucmar.envs import PogemaEnv
+from ucmar.envs.pogema import RewardConfig
 from ucmar.metrics import episode_metrics, summarize
 from ucmar.modules import hard_gates
 
@@ -37,10 +38,18 @@ def make_env_from_config(cfg: EnvConfig, *, num_envs: int | None, seed: int, spl
         family=cfg.family, num_agents=num_agents or cfg.num_agents, size=cfg.size, seed=seed,
         max_steps=cfg.max_steps, on_target=cfg.on_target, collision_system=cfg.collision_system,
         obs_radius=cfg.obs_radius, batch_size=num_envs, split=split,
-        reward=dict(goal=cfg.reward.goal, step_cost=cfg.reward.step_cost,
-                    shaping=cfg.reward.shaping, team=cfg.reward.team),
+        reward=reward_config(cfg.reward),
         **dict(cfg.map_options),
     )
+
+
+def reward_config(settings) -> RewardConfig:
+    """The env's :class:`~ucmar.envs.pogema.RewardConfig` from ``env.reward``; a
+    ``gamma`` left null (an env config built without its experiment) shapes undiscounted."""
+    fields = asdict(settings)
+    if fields["gamma"] is None:
+        fields.pop("gamma")
+    return RewardConfig(**fields)
 
 
 def with_policy_transforms(env, core=None):

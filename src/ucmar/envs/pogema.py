@@ -56,19 +56,27 @@ _UNREACHABLE = 10**6
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """The per-agent reward ``r_i = goal * (on_goal_i(t) - on_goal_i(t-1))
-    + shaping * (dist_i(t-1) - dist_i(t)) - step_cost`` for an agent active at ``t-1``.
+    """The per-agent reward, for an agent active at ``t-1``::
+
+        r_i = goal * (on_goal_i(t) - on_goal_i(t-1))
+              + shaping * (d_i(t-1) - gamma * d_i(t)) - step_cost
 
     ``goal`` is POGEMA's goal reward (1 on arrival; under ``on_target="nothing"`` an agent
-    that steps off its goal loses it again). ``shaping`` adds potential-based shaping on
-    the shortest-path distance to the goal (it leaves the optimal policy unchanged).
-    ``team=True`` gives every agent the mean of the individual rewards.
+    that steps off its goal loses it again). The shaping term is potential-based (Ng et
+    al., 1999), ``F = gamma * Phi(s') - Phi(s)`` with ``Phi = -shaping * d``, ``d`` the
+    shortest-path distance to the goal on the static map, and ``gamma`` the discount the
+    learner uses: only then does it leave the optimal policy unchanged (``Phi = 0`` on the
+    goal, so an episode that ends there adds nothing). ``gamma=1`` is the plain progress
+    ``shaping * (d(t-1) - d(t))``. A cell that cannot reach the goal gets no shaping.
+    ``team=True`` gives every agent the mean of the individual rewards (the shared team
+    reward of paper Sections 2.1 and 4, scaled by ``1/N``; finished agents add 0).
     """
 
     goal: float = 1.0
     step_cost: float = 0.0
     shaping: float = 0.0
     team: bool = False
+    gamma: float = 1.0
 
 
 def episode_seed(seed: int, split: str, slot: int, episode: int) -> int:
@@ -245,7 +253,9 @@ class PogemaBatch:
             a = np.arange(self.num_agents)[None, :]
             d0 = self._dist[b, a, pos_before[..., 0], pos_before[..., 1]]
             d1 = self._dist[b, a, self._pos[..., 0], self._pos[..., 1]]
-            r = r + cfg.shaping * (d0 - d1).astype(np.float32)
+            reachable = (d0 < _UNREACHABLE) & (d1 < _UNREACHABLE)
+            potential = cfg.shaping * (d0 - cfg.gamma * d1)  # gamma Phi(s') - Phi(s)
+            r = r + np.where(reachable, potential, 0.0).astype(np.float32)
         r = (r - cfg.step_cost) * active_before
         if cfg.team:
             r = np.repeat(r.mean(-1, keepdims=True), self.num_agents, -1)

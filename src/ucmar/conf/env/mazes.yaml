@@ -6,5 +6,5 @@ max_steps: 64
 on_target: finish
 collision_system: priority
 obs_radius: 5
-reward: {goal: 1.0, step_cost: 0.0, shaping: 0.1, team: false}
+reward: {goal: 1.0, step_cost: 0.0, shaping: 0.1, team: false, gamma: null}  # gamma null: algo.gamma
 map_options: {}
