@@ -3,8 +3,8 @@ Phi = -shaping * d (d the shortest-path distance to the goal), and the shared te
 
 import pytest
 import torch
-
 from test_env import LEFT, RIGHT, WAIT, scripted
+
 from ucmar import keys
 from ucmar.config import ExperimentConfig, to_dataclass
 from ucmar.envs import make_env

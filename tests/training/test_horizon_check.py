@@ -4,8 +4,8 @@ every iteration's reset), and allowed for evaluation, which runs whole episodes.
 from dataclasses import replace
 
 import pytest
-
 from helpers import tiny_config
+
 from ucmar.config import ConfigError, validate
 
 
