@@ -35,6 +35,7 @@ class EnvConfig:
     collision_system: str = "priority"
     obs_radius: int = 5
     reward: RewardSettings = field(default_factory=RewardSettings)
+    observation: str = "pogema"  # pogema (the paper's 3 channels) | guided (+4 guidance)
     map_options: dict[str, Any] = field(default_factory=dict)
 
 
@@ -138,6 +139,7 @@ class ExperimentConfig:
 CHOICES = {
     "env.on_target": ("finish", "nothing"),
     "env.collision_system": ("priority", "block_both", "soft"),
+    "env.observation": ("pogema", "guided"),
     "comm.messenger": ("none", "attention", "tarmac", "ic3net"),
     "comm.gate": ("constant", "random", "student", "ic3net"),
     "comm.selector.distance": ("chebyshev", "manhattan", "euclidean"),
@@ -246,7 +248,26 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
         bad("device", cfg.device, "'cpu' or 'cuda[:N]'")
     if training:
         check_horizon(cfg)
+    check_observation_wiring(cfg)
     return cfg
+
+
+def check_observation_wiring(cfg: ExperimentConfig) -> None:
+    """Refuse ``env.observation=guided`` while the policy builder reads 3 channels only.
+
+    The env side is complete (``PogemaEnv(observation="guided")``, 7 channels); what is
+    missing is ``in_channels`` from the env's ``core.observation_channels`` through
+    ``ucmar.strategies.build_policy`` / ``actor_kwargs`` into ``build_actor``. Delete this
+    check when that is wired.
+    """
+    if cfg.env.observation != "pogema":
+        from ucmar.strategies import actor_kwargs
+
+        if "in_channels" not in actor_kwargs(cfg.comm, cfg.model):
+            raise ConfigError(
+                f"env.observation={cfg.env.observation!r} is not usable for a policy yet: the "
+                "env gives 7 channels, the policy builder (ucmar.strategies.actor_kwargs) "
+                "builds a 3-channel encoder; use env.observation=pogema")
 
 
 def check_horizon(cfg: ExperimentConfig) -> None:

@@ -38,7 +38,7 @@ def make_env_from_config(cfg: EnvConfig, *, num_envs: int | None, seed: int, spl
         family=cfg.family, num_agents=num_agents or cfg.num_agents, size=cfg.size, seed=seed,
         max_steps=cfg.max_steps, on_target=cfg.on_target, collision_system=cfg.collision_system,
         obs_radius=cfg.obs_radius, batch_size=num_envs, split=split,
-        reward=reward_config(cfg.reward),
+        reward=reward_config(cfg.reward), observation=cfg.observation,
         **dict(cfg.map_options),
     )
 

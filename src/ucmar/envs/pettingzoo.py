@@ -40,7 +40,8 @@ class PogemaParallelEnv(ParallelEnv):
     @functools.cache  # noqa: B019 - PettingZoo asks for the same space object
     def observation_space(self, agent):
         s = self.core.observation_side
-        return spaces.Box(0.0, 1.0, shape=(3, s, s), dtype=np.float32)
+        c = self.core.observation_channels
+        return spaces.Box(0.0, 1.0, shape=(c, s, s), dtype=np.float32)
 
     @functools.cache  # noqa: B019
     def action_space(self, agent):

@@ -9,7 +9,8 @@ conversion that makes ``PettingZooWrapper`` slow.
 
 Keys (see :mod:`ucmar.keys`; ``B`` is the env batch, ``N`` agents, ``S = 2R+1``)::
 
-    ("agents", "observation")    float32 (B, N, 3, S, S)  obstacles, agents, goal
+    ("agents", "observation")    float32 (B, N, C, S, S)  obstacles, agents, goal
+                                 (C = 3); observation="guided" adds 4 guidance channels
     ("agents", "position")       int64   (B, N, 2)        (row, col), no padding
     ("agents", "goal")           int64   (B, N, 2)
     ("agents", "active")         bool    (B, N)           on the map, acting this step
@@ -22,6 +23,11 @@ Keys (see :mod:`ucmar.keys`; ``B`` is the env batch, ``N`` agents, ``S = 2R+1``)
     ("agents", "reward")         float32 (B, N, 1)
     ("agents", "done" | "terminated" | "truncated")   bool (B, N, 1)
     "done" | "terminated" | "truncated"               bool (B, 1)
+
+Guidance (``observation="guided"``, as in DHC and DCC; not in the paper): channel
+``3 + m`` for the moves ``m`` = up, down, left, right is 1 at a view cell when that move,
+made from that cell, enters a free cell nearer to the agent's own goal by the shortest
+path on the static map (other agents ignored), else 0 (also off the map and on walls).
 
 A collision is a move into a free cell that the collision system refused because of
 another agent (the cell is held or also entered, or the two agents swap); a move into a
@@ -48,6 +54,8 @@ from ucmar.envs.maps import MAP_FAMILIES, MapInstance, bfs_distances, generate
 
 MOVES = np.array(GridConfig().MOVES, dtype=np.int64)  # (5, 2): wait, up, down, left, right
 ON_TARGET = ("finish", "nothing")
+OBSERVATIONS = ("pogema", "guided")
+GUIDANCE_CHANNELS = 4  # one per move: up, down, left, right
 COLLISION_SYSTEMS = ("priority", "block_both", "soft")
 SPLITS = ("train", "eval")
 _SPLIT_OFFSET = {"train": 0, "eval": 2**31}
@@ -97,9 +105,10 @@ class PogemaBatch:
 
     def __init__(self, family="random", num_agents=8, size=None, seed=0, max_steps=64,
                  on_target="finish", collision_system="priority", obs_radius=5, num_envs=1,
-                 reward=None, split="train", **map_options):
+                 reward=None, split="train", observation="pogema", **map_options):
         _validate(family, num_agents, size, max_steps, on_target, collision_system, obs_radius,
-                  num_envs, split)
+                  num_envs, split, observation)
+        self.observation_kind = observation
         self.family, self.num_agents, self.size = family, int(num_agents), size
         self.max_steps, self.on_target = int(max_steps), on_target
         self.collision_system, self.obs_radius, self.split = collision_system, int(obs_radius), split
@@ -130,15 +139,26 @@ class PogemaBatch:
         self._coll = np.zeros((nb, n), dtype=np.int64)
         self._bumps = np.zeros((nb, n), dtype=np.int64)
         self._steps = np.zeros(nb, dtype=np.int64)
-        self._dist = np.zeros((nb, n, hp, wp), dtype=np.int64) if reward.shaping else None
+        guided = observation == "guided"
+        self._dist = np.zeros((nb, n, hp, wp), dtype=np.int64) if reward.shaping or guided \
+            else None
+        self._guide = np.zeros((nb, n, hp, wp, GUIDANCE_CHANNELS), dtype=np.float32) \
+            if guided else None
         # (B, H', W', S, S) windows over the padded grids: views, updated in place
         s = self.observation_side
         self._obst_windows = sliding_window_view(self._obst, (s, s), axis=(1, 2))
         self._occ_windows = sliding_window_view(self._occ, (s, s), axis=(1, 2))
+        if guided:  # (B, N, H', W', 4, S, S)
+            self._guide_windows = sliding_window_view(self._guide, (s, s), axis=(2, 3))
 
     @property
     def observation_side(self) -> int:
         return 2 * self.obs_radius + 1
+
+    @property
+    def observation_channels(self) -> int:
+        """C: 3 (obstacles, agents, goal), plus 4 guidance channels when guided."""
+        return 3 + (GUIDANCE_CHANNELS if self._guide is not None else 0)
 
     def set_seed(self, seed: int):
         """Restart the instance schedule from ``seed`` (episode counters back to 0)."""
@@ -187,6 +207,8 @@ class PogemaBatch:
         if self._dist is not None:
             d = bfs_distances(grid.obstacles > 0, self._goal[b])
             self._dist[b] = np.where(d < 0, _UNREACHABLE, d)
+        if self._guide is not None:
+            self._guide[b] = guidance(self._dist[b])
 
     def _refresh_occupancy(self):
         """The agents channel: 1 where an active agent stands."""
@@ -267,11 +289,15 @@ class PogemaBatch:
         r, s = self.obs_radius, self.observation_side
         b = np.arange(self.num_envs)[:, None]
         x, y = self._pos[..., 0] - r, self._pos[..., 1] - r  # window corners, padded grid
-        obs = np.zeros((self.num_envs, self.num_agents, 3, s, s), dtype=np.float32)
+        obs = np.zeros((self.num_envs, self.num_agents, self.observation_channels, s, s),
+                       dtype=np.float32)
         obs[:, :, 0] = self._obst_windows[b, x, y]
         obs[:, :, 1] = self._occ_windows[b, x, y]
         d = np.clip(self._pos - self._goal, -r, r)  # goal clipped onto the view border
-        obs[b, np.arange(self.num_agents)[None, :], 2, r - d[..., 0], r - d[..., 1]] = 1.0
+        agents = np.arange(self.num_agents)[None, :]
+        obs[b, agents, 2, r - d[..., 0], r - d[..., 1]] = 1.0
+        if self._guide is not None:
+            obs[:, :, 3:] = self._guide_windows[b, agents, x, y]
         return obs
 
     def state(self) -> dict[str, np.ndarray]:
@@ -297,7 +323,8 @@ class PogemaBatch:
         return dict(family=self.family, num_agents=self.num_agents, size=self.size,
                     max_steps=self.max_steps, on_target=self.on_target,
                     collision_system=self.collision_system, obs_radius=self.obs_radius,
-                    reward=asdict(self.reward_config), split=self.split, **self.map_options)
+                    reward=asdict(self.reward_config), split=self.split,
+                    observation=self.observation_kind, **self.map_options)
 
 
 class PogemaEnv(EnvBase):
@@ -318,6 +345,8 @@ class PogemaEnv(EnvBase):
             reset on its own when its episode ends.
         reward: a :class:`RewardConfig` or a dict of its fields.
         split: ``"train"`` or ``"eval"``: disjoint seed ranges.
+        observation: ``"pogema"`` (the paper's 3 channels) or ``"guided"`` (plus the 4
+            guidance channels of the module docstring).
         **map_options: passed to the family's generator (e.g. ``density``).
     """
 
@@ -325,12 +354,13 @@ class PogemaEnv(EnvBase):
 
     def __init__(self, family="random", num_agents=8, size=None, seed=0, max_steps=64,
                  on_target="finish", collision_system="priority", obs_radius=5,
-                 batch_size=None, reward=None, split="train", device="cpu", **map_options):
+                 batch_size=None, reward=None, split="train", observation="pogema", device="cpu",
+                 **map_options):
         if batch_size is not None and (not isinstance(batch_size, int | np.integer) or batch_size < 1):
             raise ValueError(f"batch_size={batch_size!r} is not valid; expected None or an integer >= 1")
         self.core = PogemaBatch(family, num_agents, size, seed, max_steps, on_target,
                                 collision_system, obs_radius, batch_size or 1, reward, split,
-                                **map_options)
+                                observation, **map_options)
         self._batched = batch_size is not None
         super().__init__(device=device, batch_size=torch.Size([batch_size] if self._batched else []))
         self.num_agents = self.core.num_agents
@@ -338,7 +368,7 @@ class PogemaEnv(EnvBase):
 
     def _make_specs(self):
         nb = tuple(self.batch_size)
-        n, s = self.num_agents, self.core.observation_side
+        n, s, c = self.num_agents, self.core.observation_side, self.core.observation_channels
         an = (*nb, n)
 
         def flag(shape):
@@ -349,7 +379,7 @@ class PogemaEnv(EnvBase):
 
         self.observation_spec = Composite(
             agents=Composite(
-                observation=Bounded(0.0, 1.0, shape=(*an, 3, s, s), dtype=torch.float32,
+                observation=Bounded(0.0, 1.0, shape=(*an, c, s, s), dtype=torch.float32,
                                     device=self.device),
                 position=count((*an, 2)), goal=count((*an, 2)), active=flag(an),
                 arrived=flag(an), arrival_step=count(an), collisions=count(an),
@@ -420,8 +450,21 @@ class PogemaEnv(EnvBase):
         return self.core.describe()
 
 
+def guidance(dist: np.ndarray) -> np.ndarray:
+    """``(N, H, W, 4)`` float32 from shortest-path distances ``(N, H, W)`` (``_UNREACHABLE``
+    on walls): 1 where the move up/down/left/right from that cell enters a cell nearer to
+    the goal. Cells beyond the array's edge count as unreachable."""
+    out = np.zeros((*dist.shape, GUIDANCE_CHANNELS), dtype=np.float32)
+    padded = np.pad(dist, ((0, 0), (1, 1), (1, 1)), constant_values=_UNREACHABLE)
+    h, w = dist.shape[1:]
+    for m, (dr, dc) in enumerate(MOVES[1:]):
+        neighbour = padded[:, 1 + dr: 1 + dr + h, 1 + dc: 1 + dc + w]
+        out[..., m] = (dist < _UNREACHABLE) & (neighbour < dist)
+    return out
+
+
 def _validate(family, num_agents, size, max_steps, on_target, collision_system, obs_radius,
-              num_envs, split):
+              num_envs, split, observation="pogema"):
     def bad(name, value, allowed):
         raise ValueError(f"{name}={value!r} is not valid; expected {allowed}")
 
@@ -443,6 +486,8 @@ def _validate(family, num_agents, size, max_steps, on_target, collision_system, 
         bad("num_envs", num_envs, "an integer >= 1")
     if split not in SPLITS:
         bad("split", split, f"one of {list(SPLITS)}")
+    if observation not in OBSERVATIONS:
+        bad("observation", observation, f"one of {list(OBSERVATIONS)}")
 
 
 def make_env(

@@ -9,4 +9,5 @@ on_target: finish
 collision_system: priority
 obs_radius: 5
 reward: {goal: 1.0, step_cost: 0.0, shaping: 0.1, team: false, gamma: null}  # gamma null: algo.gamma
+observation: pogema  # pogema (the paper's) | guided (+4 guidance channels, DHC/DCC)
 map_options: {path: null, map_name: room-8x8}
