@@ -17,8 +17,11 @@ memory. :class:`ViewAStarPolicy` plans on exactly that: each step, alone,
 Cells outside the view are unknown and never planned through; a target on an obstacle is
 approached but never entered. Other agents are ignored, as POGEMA's A* ignores them, so
 the two references differ only in the goal's clipping and the memory; neither learns.
-The plan is deterministic (no random step when blocked: that needs memory).
-Ties between equally short first steps go to the first of up, down, left, right.
+The plan is deterministic (POGEMA's random step when blocked needs memory of the last
+cell), so two such agents that meet head-on stay blocked forever. ``explore=p`` replaces
+each action, with probability ``p``, by a uniformly random one (a memoryless way to break
+such blocks, as a sampled policy does). Ties between equally short first steps go to the
+first of up, down, left, right.
 """
 
 from __future__ import annotations
@@ -110,15 +113,23 @@ class ViewAStarPolicy(TensorDictModuleBase):
     "active")`` ``(*B, N)``; out ``("agents", "action")`` ``(*B, N)``.
     """
 
-    def __init__(self):
+    def __init__(self, explore: float = 0.0, seed: int = 0):
         super().__init__()
+        if not 0.0 <= explore <= 1.0:
+            raise ValueError(f"explore={explore!r} is not valid; expected a number in [0, 1]")
         self.in_keys = [keys.OBSERVATION, keys.ACTIVE]
         self.out_keys = [keys.ACTION]
+        self.explore = explore
+        self._rng = np.random.default_rng(seed)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         active = td.get(keys.ACTIVE)
         obs = td.get(keys.OBSERVATION)
         flat = obs.reshape(-1, *obs.shape[-3:]).cpu().numpy()
-        actions = torch.from_numpy(view_plan(flat)).reshape(active.shape)
+        plan = view_plan(flat)
+        if self.explore > 0:
+            random = self._rng.random(plan.shape) < self.explore
+            plan = np.where(random, self._rng.integers(0, 5, plan.shape), plan)
+        actions = torch.from_numpy(plan).reshape(active.shape)
         td.set(keys.ACTION, torch.where(active.cpu(), actions, 0).to(active.device))
         return td

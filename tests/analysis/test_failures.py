@@ -4,6 +4,7 @@ planner by hand, and the command on a real tiny run."""
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 
 from ucmar import keys
@@ -69,6 +70,17 @@ def test_planner_cut_off_heads_for_the_nearest_reachable_cell():
     # nearest of all reachable cells, so the plan steps up towards it
     walls = [(2, 1), (2, 3), (3, 2), (1, 1), (1, 3)]
     assert view_plan(view(5, walls=walls, goal=(4, 2))).tolist() == [UP]
+
+
+def test_exploring_planner_is_the_plan_at_zero_and_uniform_at_one():
+    obs = torch.from_numpy(np.repeat(view(5, goal=(0, 4)), 1000, 0))
+    td = TensorDict({keys.OBSERVATION: obs, keys.ACTIVE: torch.ones(1000, dtype=torch.bool)},
+                    batch_size=[1000])
+    assert (ViewAStarPolicy(0.0)(td.clone()).get(keys.ACTION) == UP).all()
+    counts = torch.bincount(ViewAStarPolicy(1.0)(td.clone()).get(keys.ACTION), minlength=5)
+    assert counts.min() > 150 and counts.max() < 250  # 200 each expected
+    with pytest.raises(ValueError, match="explore"):
+        ViewAStarPolicy(1.5)
 
 
 # --------------------------------------------------------------------------- the classes

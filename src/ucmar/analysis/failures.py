@@ -13,7 +13,8 @@ first ``H`` steps of that episode are exactly the episode of horizon ``H`` (torc
 re-seeded at every round, so sampled actions repeat too). Conditions: the policy's
 greedy actions and its sampled actions; the two references (deterministic, reported
 once): :class:`ucmar.view_planner.ViewAStarPolicy` (the policy's information: the goal
-clipped to the view, no memory) and POGEMA's A* (:class:`ucmar.evaluation.AStarPolicy`:
+clipped to the view, no memory), deterministic and with 10% random actions (which break
+the head-on blocks a deterministic memoryless planner cannot), and POGEMA's A* (:class:`ucmar.evaluation.AStarPolicy`:
 the true goal, a memory of the obstacles seen).
 
 Classes (for one agent that has not reached its goal within ``H`` steps; ``d`` the
@@ -61,6 +62,7 @@ NAME = "failures"
 CLASSES = ("goal_never_in_view", "oscillating", "blocked", "too_slow", "other")
 HORIZONS = (64, 128, 256)
 WINDOW = 16
+VIEW_EXPLORE = 0.1  # the second information-limited reference: 10% random actions
 _UNREACHABLE = 10**6
 
 
@@ -231,6 +233,8 @@ def analyse(checkpoint, *, episodes: int = 64, horizons=HORIZONS, references: bo
               for actions, greedy in (("greedy", True), ("sampled", False))}
     if references:
         played["astar_view", "-"] = play(ViewAStarPolicy(), env_cfg, **common)
+        played["astar_view", f"explore {VIEW_EXPLORE:g}"] = play(
+            ViewAStarPolicy(VIEW_EXPLORE, seed=seed), env_cfg, **common)
         played["astar", "-"] = play(AStarPolicy(env_cfg.obs_radius, seed=seed), env_cfg,
                                     **common)
     rows = []
