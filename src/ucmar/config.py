@@ -253,21 +253,18 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
 
 
 def check_observation_wiring(cfg: ExperimentConfig) -> None:
-    """Refuse ``env.observation=guided`` while the policy builder reads 3 channels only.
+    """Refuse ``env.observation=guided`` for policies, which read 3 channels only.
 
-    The env side is complete (``PogemaEnv(observation="guided")``, 7 channels); what is
-    missing is ``in_channels`` from the env's ``core.observation_channels`` through
-    ``ucmar.strategies.build_policy`` / ``actor_kwargs`` into ``build_actor``. Delete this
-    check when that is wired.
+    The env side is complete (``PogemaEnv(observation="guided")`` gives 7 channels); what
+    is missing is ``in_channels`` from the env's ``core.observation_channels`` through
+    ``ucmar.strategies.build_policy`` into ``build_actor``. Delete this check when that is
+    wired.
     """
     if cfg.env.observation != "pogema":
-        from ucmar.strategies import actor_kwargs
-
-        if "in_channels" not in actor_kwargs(cfg.comm, cfg.model):
-            raise ConfigError(
-                f"env.observation={cfg.env.observation!r} is not usable for a policy yet: the "
-                "env gives 7 channels, the policy builder (ucmar.strategies.actor_kwargs) "
-                "builds a 3-channel encoder; use env.observation=pogema")
+        raise ConfigError(
+            f"env.observation={cfg.env.observation!r} is not usable for a policy yet: the env "
+            "gives 7 channels, the policy builder (ucmar.strategies.build_policy) builds a "
+            "3-channel encoder; use env.observation=pogema")
 
 
 def check_horizon(cfg: ExperimentConfig) -> None:
