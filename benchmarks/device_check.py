@@ -57,7 +57,7 @@ def loss_on_both(device: str) -> bool:
     from torchrl.collectors import Collector
     from torchrl.envs.utils import ExplorationType
 
-    from ucmar.evaluation import make_env_from_config, with_policy_transforms
+    from ucmar.envs.factory import make_env_from_config, with_policy_transforms
     from ucmar.losses.objective import UcmarLoss
     from ucmar.strategies import build_policy
     from ucmar.training.advantages import compute_advantages

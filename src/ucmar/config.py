@@ -37,6 +37,7 @@ TEACHER_TARGETS = ("binary", "soft", "action_flip")
 RECURRENT_CELLS = ("gru", "lstm")
 ENCODERS = ("cnn", "mlp")
 PRECISIONS = ("fp32", "bf16")
+OBSERVATIONS = ("pogema", "guided")
 LOGGER_BACKENDS = ("csv", "wandb", "tensorboard", "none")
 LOGGER_MODES = ("offline", "online", "disabled")
 
@@ -59,6 +60,9 @@ class RewardConfig:
     step_cost: float = 0.0
     shaping: float = 0.0
     team: bool = False
+    # discount of the shaping potential, gamma Phi(s') - Phi(s); null = algo.gamma (set by
+    # to_dataclass), 1.0 = the plain distance progress d(t-1) - d(t) of before
+    gamma: float | None = None
 
 
 @dataclass
@@ -74,6 +78,7 @@ class EnvConfig:
     collision_system: str = "priority"
     obs_radius: int = 5
     reward: RewardConfig = field(default_factory=lambda: RewardConfig(shaping=0.1))
+    observation: str = "pogema"  # pogema (the paper's 3 channels) | guided (+4 guidance)
     map_options: dict[str, Any] = field(default_factory=dict)
 
 
@@ -136,7 +141,9 @@ class AlgoConfig:
     beta_c: float = 0.0  # communication regulariser weight (Eq. 38)
     beta_e: float = 0.01  # entropy bonus weight
     comm_penalty: float = 0.0  # lambda of Eq. 12, per open gate per agent-step
-    kappa: float = 1.0  # quantile Huber threshold
+    # quantile Huber threshold, in return units; small, so that the heads learn quantiles
+    # (kappa = 1 with returns of order 1 keeps the loss quadratic: expectiles, biased mean)
+    kappa: float = 0.05
     precision: str = "fp32"  # fp32 | bf16: bf16 autocast of the observation encoder
     compile: bool = False  # torch.compile the observation encoder (eager on failure)
 
@@ -177,6 +184,7 @@ class ExperimentConfig:
 CHOICES = {
     "env.on_target": ON_TARGET,
     "env.collision_system": COLLISION_SYSTEMS,
+    "env.observation": OBSERVATIONS,
     "comm.messenger": MESSENGERS,
     "comm.gate": GATES,
     "comm.selector.distance": DISTANCES,
@@ -197,10 +205,20 @@ class ConfigError(BadInputError):
 def to_dataclass(cfg: DictConfig | dict | ExperimentConfig) -> ExperimentConfig:
     """An :class:`ExperimentConfig` from a Hydra/OmegaConf config or a plain dict."""
     if isinstance(cfg, ExperimentConfig):
-        return cfg
+        return resolve_shaping_gamma(cfg)
     if isinstance(cfg, DictConfig):
         cfg = OmegaConf.to_container(cfg, resolve=True)
-    return _build(ExperimentConfig(), cfg)
+    return resolve_shaping_gamma(_build(ExperimentConfig(), cfg))
+
+
+def resolve_shaping_gamma(cfg: ExperimentConfig) -> ExperimentConfig:
+    """``cfg`` with ``env.reward.gamma=null`` replaced by ``algo.gamma`` (a copy; ``cfg``
+    itself if there is nothing to fill): potential-based shaping must use the learner's
+    discount to leave the optimal policy unchanged (Ng et al., 1999)."""
+    if cfg.env.reward.gamma is not None:
+        return cfg
+    reward = replace(cfg.env.reward, gamma=cfg.algo.gamma)
+    return replace(cfg, env=replace(cfg.env, reward=reward))
 
 
 def _build(default, data: dict):
@@ -235,13 +253,14 @@ def comm_preset(name: str) -> CommConfig:
     """The :class:`CommConfig` of strategy ``name``: ``conf/comm/{name}.yaml`` merged onto
     the defaults, as Hydra composes ``comm={name}`` (the files are the one place where each
     strategy's settings are written down)."""
-    return to_dataclass({"comm": _preset("comm", name)}).comm
+    return _build(ExperimentConfig(), {"comm": _preset("comm", name)}).comm
 
 
 def env_preset(name: str) -> EnvConfig:
     """The :class:`EnvConfig` of ``conf/env/{name}.yaml`` merged onto the defaults, as
-    Hydra composes ``env={name}``."""
-    return to_dataclass({"env": _preset("env", name)}).env
+    Hydra composes ``env={name}`` (``reward.gamma`` stays as written: null means the
+    experiment's ``algo.gamma``, filled in by :func:`to_dataclass`)."""
+    return _build(ExperimentConfig(), {"env": _preset("env", name)}).env
 
 
 def env_name(env: EnvConfig | dict) -> str:
@@ -259,8 +278,12 @@ def env_label(env: EnvConfig | dict) -> str:
     return f"{env_name(env)}_n{env['num_agents']}"
 
 
-def validate(cfg: ExperimentConfig) -> ExperimentConfig:
-    """Check ranges and choices; raise :class:`ConfigError` naming the first bad value."""
+def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfig:
+    """Check ranges and choices; raise :class:`ConfigError` naming the first bad value.
+
+    ``training=False`` (evaluation of a trained checkpoint) skips the checks that concern
+    collection only (:func:`check_horizon`): evaluation runs whole episodes of any length.
+    """
     from ucmar.envs.maps import MAP_FAMILIES  # light: numpy and the map generators
 
     def bad(path, value, allowed):
@@ -285,8 +308,11 @@ def validate(cfg: ExperimentConfig) -> ExperimentConfig:
         bad("comm.selector.radius", sel.radius, "a number >= 0, or null for all agents")
     if sel.top_k is not None and (not isinstance(sel.top_k, int) or sel.top_k < 1):
         bad("comm.selector.top_k", sel.top_k, "an integer >= 1, or null for all in radius")
-    for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "algo.gamma", "algo.gae_lambda"):
+    for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "algo.gamma", "algo.gae_lambda",
+                 "env.reward.gamma"):
         value = _get(cfg, path)
+        if value is None and path == "env.reward.gamma":  # null: algo.gamma
+            continue
         if not 0.0 <= value <= 1.0:
             bad(path, value, "a number in [0, 1]")
     if cfg.comm.teacher.percentile is not None and not 0.0 < cfg.comm.teacher.percentile < 100.0:
@@ -305,6 +331,9 @@ def validate(cfg: ExperimentConfig) -> ExperimentConfig:
     if cfg.device != "cpu" and not cfg.device.startswith("cuda"):
         bad("device", cfg.device, "'cpu' or 'cuda[:N]'")
     check_seeds_threads_and_finite(cfg)
+    if training:
+        check_horizon(cfg)
+    check_observation_wiring(cfg)
     return cfg
 
 
@@ -331,6 +360,38 @@ def _leaves(tree: dict, prefix: str = ""):
             yield from _leaves(value, f"{prefix}{key}.")
         else:
             yield f"{prefix}{key}", value
+
+
+def check_observation_wiring(cfg: ExperimentConfig) -> None:
+    """Refuse ``env.observation=guided`` for policies, which read 3 channels only.
+
+    The env side is complete (``PogemaEnv(observation="guided")`` gives 7 channels); what
+    is missing is ``in_channels`` from the env's ``core.observation_channels`` through
+    ``ucmar.strategies.build_policy`` into ``build_actor``. Delete this check when that is
+    wired.
+    """
+    if cfg.env.observation != "pogema":
+        raise ConfigError(
+            f"env.observation={cfg.env.observation!r} is not usable for a policy yet: the env "
+            "gives 7 channels, the policy builder (ucmar.strategies.build_policy) builds a "
+            "3-channel encoder; use env.observation=pogema")
+
+
+def check_horizon(cfg: ExperimentConfig) -> None:
+    """Refuse ``env.max_steps > algo.rollout_steps``.
+
+    Training collects with ``reset_at_each_iter=True`` (every iteration starts from fresh
+    episodes, which makes a resumed run identical to an uninterrupted one): an episode
+    longer than one rollout would be cut at ``rollout_steps`` every time, silently, and
+    the agents would never meet the steps beyond it.
+    """
+    if cfg.env.max_steps > cfg.algo.rollout_steps:
+        raise ConfigError(
+            f"env.max_steps={cfg.env.max_steps} is longer than algo.rollout_steps="
+            f"{cfg.algo.rollout_steps}: every iteration starts from fresh episodes, so each "
+            f"episode would be cut at {cfg.algo.rollout_steps} steps; set "
+            f"algo.rollout_steps={cfg.env.max_steps} (or more), or env.max_steps<="
+            f"{cfg.algo.rollout_steps}")
 
 
 def _get(cfg, path: str):

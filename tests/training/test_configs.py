@@ -73,15 +73,19 @@ def test_sweeps_compose_to_their_grid_of_valid_jobs(sweep, grid):
             if key == "comm":
                 assert job.comm == comm_preset(value)
             elif key == "env":
-                assert job.env == env_preset(value)
+                # the preset, with reward.gamma=null filled from the job's algo.gamma
+                assert job.env == to_dataclass(ExperimentConfig(env=env_preset(value),
+                                                                algo=job.algo)).env
             elif key == "comm.gate_p":
                 assert job.comm.gate_p == float(value)
 
 
 def test_experiment_config_defaults_are_the_composed_default_config():
-    """``ExperimentConfig()`` is what ``python -m ucmar.run`` runs without overrides."""
+    """``ExperimentConfig()`` is what ``python -m ucmar.run`` runs without overrides (both
+    through :func:`to_dataclass`, which fills ``env.reward.gamma=null`` with ``algo.gamma``)."""
     composed = to_dataclass(compose_cfg(["run_dir=."]))
-    assert asdict(composed) == asdict(ExperimentConfig(run_dir="."))
+    assert asdict(composed) == asdict(to_dataclass(ExperimentConfig(run_dir=".")))
+    assert composed.env.reward.gamma == composed.algo.gamma == 0.99
     # the drifted defaults of before, pinned: 12x12 maps, shaping 0.1, 16 conv channels
     assert (composed.env.size, composed.env.reward.shaping, composed.model.conv_channels) == (
         12, 0.1, 16)
@@ -100,7 +104,8 @@ def test_comm_preset_is_what_hydra_composes(name):
 
 @pytest.mark.parametrize("name", sorted(p.stem for p in (CONF / "env").glob("*.yaml")))
 def test_env_preset_is_what_hydra_composes(name):
-    assert to_dataclass(compose_cfg([f"env={name}", "run_dir=."])).env == env_preset(name)
+    composed = to_dataclass(compose_cfg([f"env={name}", "run_dir=."]))
+    assert composed.env == to_dataclass(ExperimentConfig(env=env_preset(name))).env
     assert env_preset(name).family == name
 
 
