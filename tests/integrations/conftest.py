@@ -7,7 +7,9 @@ from ucmar.integrations.export import export_policy
 from ucmar.modules import hard_gates
 from ucmar.strategies import build_strategy
 
-TINY = dict(d=16, conv_channels=8, message_dim=16, obs_size=7)  # obs_radius 3
+# obs_radius 3; tiny_parts overwrites every weight, so the init only decides the random
+# stream: PyTorch's init keeps the draws (and so the open/closed gates) the tests rely on
+TINY = dict(d=16, conv_channels=8, message_dim=16, obs_size=7, message_init="default")
 
 
 def tiny_parts(strategy: str, seed: int = 0, **overrides):

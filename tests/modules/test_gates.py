@@ -31,8 +31,8 @@ def as_transition(td):
     return out
 
 
-def constant_student(bias, threshold=0.5, hard=None):
-    gate = StudentGate(d=4, hidden=3, threshold=threshold, hard=hard)
+def constant_student(bias, threshold=0.5, hard=None, mode="straight_through"):
+    gate = StudentGate(d=4, hidden=3, threshold=threshold, hard=hard, mode=mode)
     with torch.no_grad():
         gate.net[-1].weight.zero_()
         gate.net[-1].bias.fill_(bias)
@@ -78,9 +78,9 @@ def test_student_threshold_rule_random_net():
     assert torch.equal(td.get(keys.GATE_WEIGHT), td.get(keys.GATE))
 
 
-def test_student_weight_soft_in_training_hard_in_execution():
+def test_soft_mode_weight_soft_in_training_hard_in_execution():
     z = torch.randn(2, 3, 4)
-    gate = constant_student(0.3)  # g_hat = sigmoid(0.3) ~ 0.574, gate 1
+    gate = constant_student(0.3, mode="soft")  # g_hat = sigmoid(0.3) ~ 0.574, gate 1
     soft = gate(z_td(z)).get(keys.GATE_WEIGHT)
     assert torch.allclose(soft, torch.full_like(soft, 1 / (1 + math.exp(-0.3))))
     with set_exploration_type(ExplorationType.RANDOM):
@@ -102,16 +102,17 @@ def test_inactive_agents_gate_closed_prob_kept():
     assert td.get(keys.GATE_PROB)[0, 1].item() > 0.5
 
 
-def test_student_gate_gradients_flow_through_soft_weight(agent_td):
-    parts = build_strategy("ucmar", top_k=4, radius=None)
+@pytest.mark.parametrize("mode", ["straight_through", "soft"])
+def test_student_gate_gradients_flow_through_the_weight(mode, agent_td):
+    parts = build_strategy("ucmar", top_k=4, radius=None, gate_mode=mode)
     td = parts.trunk(agent_td(batch=(2,), n=5))
     parts.head(td).get(keys.LOGITS).pow(2).sum().backward()
     grads = [p.grad for p in parts.gate.parameters()]
     assert all(g is not None and g.abs().sum() > 0 for g in grads)
 
 
-def test_hard_gate_blocks_gate_gradients(agent_td):
-    parts = build_strategy("ucmar", top_k=4, radius=None)
+def test_soft_mode_hard_gate_blocks_gate_gradients(agent_td):
+    parts = build_strategy("ucmar", top_k=4, radius=None, gate_mode="soft")
     parts.gate.hard = True
     td = parts.trunk(agent_td(batch=(2,), n=5))
     parts.head(td).get(keys.LOGITS).pow(2).sum().backward()
@@ -235,7 +236,7 @@ def test_student_gate_loss_trains_the_gate_network_only_by_default():
 def test_hard_gates_switches_to_execution_inside_the_block_only():
     from ucmar.modules import hard_gates
 
-    gate = StudentGate(4, hidden=4)
+    gate = StudentGate(4, hidden=4, mode="soft")
     z = torch.randn(2, 3, 4)
     with hard_gates(gate):
         td = gate(z_td(z))
@@ -247,3 +248,59 @@ def test_hard_gates_switches_to_execution_inside_the_block_only():
     with hard_gates(constant), hard_gates(None):
         pass
     assert not hasattr(constant, "hard")
+
+
+def test_straight_through_weight_is_the_hard_gate_in_training_and_execution():
+    """The weight that multiplies Msg is exactly g = 1[g_hat > tau_g] (bitwise) whatever
+    the phase: no exploration type, RANDOM (collection), DETERMINISTIC (inside any TorchRL
+    loss, and evaluation), and hard_gates. The soft mode differs between the phases."""
+    from ucmar.modules import hard_gates
+
+    torch.manual_seed(0)
+    z = torch.randn(6, 5, 4) * 3
+    gate = StudentGate(d=4, hidden=4)
+    assert gate.mode == "straight_through"
+    reference = (gate.prob(z) > 0.5).float()
+    assert 0 < reference.mean() < 1  # both open and closed gates occur
+    weights = [gate(z_td(z)).get(keys.GATE_WEIGHT)]
+    for kind in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC):
+        with set_exploration_type(kind):
+            weights.append(gate(z_td(z)).get(keys.GATE_WEIGHT))
+    with hard_gates(gate):
+        weights.append(gate(z_td(z)).get(keys.GATE_WEIGHT))
+    for weight in weights:
+        assert torch.equal(weight, reference)
+    soft = StudentGate(d=4, hidden=4, mode="soft")
+    soft.load_state_dict(gate.state_dict())
+    with set_exploration_type(ExplorationType.RANDOM):
+        collected = soft(z_td(z)).get(keys.GATE_WEIGHT)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        in_loss = soft(z_td(z)).get(keys.GATE_WEIGHT)
+    assert not torch.equal(collected, in_loss)  # the old behaviour: g_hat vs g
+    with pytest.raises(ValueError, match="'hard'.*straight_through.*soft"):
+        StudentGate(4, mode="hard")
+
+
+def test_straight_through_gradient_reaches_g_hat_by_hand():
+    """L = sum(Fuse(z, w * m)) with W_m = W_o = I, no context: z + tanh(w m). At the open
+    gate w = g = 1 the straight-through gradient is dL/dg_hat = dL/dw
+    = sum_k m_k (1 - tanh(m_k)^2), and dL/db = dL/dg_hat * s (1 - s), s = sigmoid(b)."""
+    from ucmar.modules import MessageFusion
+
+    bias = 0.3
+    gate = constant_student(bias)  # g_hat = sigmoid(0.3) = 0.574 > 0.5: open, w = 1
+    fusion = MessageFusion(d=4, d_msg=4, context=False)
+    with torch.no_grad():
+        fusion.w_m.weight.copy_(torch.eye(4))
+        fusion.w_o.weight.copy_(torch.eye(4))
+    m = torch.tensor([[[0.2, 0.4, -0.5, 1.0]]])
+    td = gate(z_td(torch.zeros(1, 1, 4)))
+    g_hat = td.get(keys.GATE_PROB)
+    g_hat.retain_grad()
+    td.set(keys.MESSAGE, m)
+    fusion(td).get(keys.Z_FUSE).sum().backward()
+    d_g_hat = sum(mk * (1 - math.tanh(mk) ** 2) for mk in (0.2, 0.4, -0.5, 1.0))
+    s = 1 / (1 + math.exp(-bias))
+    assert d_g_hat == pytest.approx(0.192209 + 0.342256 - 0.393224 + 0.419974, abs=1e-5)
+    assert g_hat.grad.item() == pytest.approx(d_g_hat, rel=1e-5)
+    assert gate.net[-1].bias.grad.item() == pytest.approx(d_g_hat * s * (1 - s), rel=1e-5)

@@ -50,30 +50,34 @@ class ActorParts:
 
 
 def _make_gate(gate: str, d: int, gate_value: float, gate_p: float, tau_g: float,
-               gate_detach: bool = True) -> TensorDictModuleBase:
+               gate_detach: bool = True,
+               gate_mode: str = CommConfig.gate_mode) -> TensorDictModuleBase:
     """The gate named ``gate`` (one of :data:`ucmar.config.GATES`)."""
     if gate == "constant":
         return ConstantGate(gate_value)
     if gate == "random":
         return RandomGate(gate_p)
     if gate == "student":
-        return StudentGate(d, hidden=d, threshold=tau_g, detach_input=gate_detach)
+        return StudentGate(d, hidden=d, threshold=tau_g, detach_input=gate_detach,
+                           mode=gate_mode)
     if gate == "ic3net":
         return IC3NetGate(d)
     raise ValueError(f"gate={gate!r} is not valid; expected one of {list(GATES)}")
 
 
 def _make_messenger(messenger: str, d: int, d_msg: int, rounds: int,
-                    tarmac_neighbours: bool) -> TensorDictModuleBase:
+                    tarmac_neighbours: bool,
+                    init: str = CommConfig.message_init) -> TensorDictModuleBase:
     """The messenger named ``messenger`` (one of :data:`ucmar.config.MESSENGERS`)."""
     if messenger == "none":
         return ZeroMessenger(d_msg)
     if messenger == "attention":
-        return AttentionMessenger(d, d_msg=d_msg)
+        return AttentionMessenger(d, d_msg=d_msg, init=init)
     if messenger == "tarmac":
-        return TarMACMessenger(d, d_msg=d_msg, rounds=rounds, use_neighbours=tarmac_neighbours)
+        return TarMACMessenger(d, d_msg=d_msg, rounds=rounds, use_neighbours=tarmac_neighbours,
+                               init=init)
     if messenger == "ic3net":
-        return IC3NetAggregator(d, d_msg=d_msg)
+        return IC3NetAggregator(d, d_msg=d_msg, init=init)
     raise ValueError(f"messenger={messenger!r} is not valid; expected one of {list(MESSENGERS)}")
 
 
@@ -85,6 +89,8 @@ def build_actor(
     gate_p: float = CommConfig.gate_p,
     tau_g: float = CommConfig.tau_g,
     gate_detach: bool = CommConfig.gate_detach,
+    gate_mode: str = CommConfig.gate_mode,
+    message_init: str = CommConfig.message_init,
     rounds: int = CommConfig.rounds,
     radius: float | None = None,
     top_k: int | None = None,
@@ -117,6 +123,11 @@ def build_actor(
             (threshold ``tau_g``) or ``"ic3net"``.
         gate_detach: the student gate reads ``z_obs`` without gradient (see
             :class:`StudentGate`).
+        gate_mode: the student gate's weight, ``"straight_through"`` (the hard ``g`` with a
+            straight-through gradient, in training and execution) or ``"soft"`` (``g_hat``
+            in training, ``g`` in execution); see :class:`StudentGate`.
+        message_init: ``"orthogonal"`` or ``"default"``, the init of the messenger's value
+            path and of the fusion (:mod:`ucmar.modules.message_init`).
         rounds: TarMAC rounds.
         radius, top_k, distance: :class:`NeighbourSelector` options.
         tarmac_neighbours: restrict TarMAC to the selected neighbours (plus itself).
@@ -142,14 +153,15 @@ def build_actor(
     encoder = ObservationEncoder(in_channels, obs_size, d, conv_channels, kind=encoder_kind)
     core = RecurrentCore(d, cell=recurrent) if recurrent is not None else None
     if gate_module is None:
-        gate_module = _make_gate(gate, d, gate_value, gate_p, tau_g, gate_detach)
+        gate_module = _make_gate(gate, d, gate_value, gate_p, tau_g, gate_detach, gate_mode)
     needs_selector = messenger == "attention" or (messenger == "tarmac" and tarmac_neighbours)
     if messenger_module is None:
-        messenger_module = _make_messenger(messenger, d, message_dim, rounds, tarmac_neighbours)
+        messenger_module = _make_messenger(messenger, d, message_dim, rounds, tarmac_neighbours,
+                                           message_init)
     else:
         needs_selector = True
     selector = NeighbourSelector(radius, top_k, distance) if needs_selector else None
-    fusion = MessageFusion(d, d_msg=message_dim)
+    fusion = MessageFusion(d, d_msg=message_dim, init=message_init)
     head = PolicyHead(d, n_actions, hidden=d)
     pieces = [encoder, core, selector, gate_module, messenger_module, fusion]
     trunk = TensorDictSequential(*(p for p in pieces if p is not None))

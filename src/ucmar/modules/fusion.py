@@ -11,6 +11,8 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from ucmar import keys
+from ucmar.config import CommConfig
+from ucmar.modules.message_init import init_message_layers
 
 
 class MessageFusion(TensorDictModuleBase):
@@ -22,7 +24,9 @@ class MessageFusion(TensorDictModuleBase):
     no-communication representation the teacher evaluates (Eq. 24), and
     ``z_delta = z_fuse - z_obs`` (Eq. 33) is exactly 0. The sigmoid context term lets the
     agent's own state decide which message features to take in; ``context=False`` drops it
-    (``z + W_o tanh(W_m m)``).
+    (``z + W_o tanh(W_m m)``). ``init="orthogonal"`` (default) makes ``W_m`` and ``W_o``
+    orthogonal so that a message moves ``z`` measurably at initialisation; ``"default"``
+    keeps PyTorch's init (see :mod:`ucmar.modules.message_init`).
 
     The module applies the gate to the message before fusing, as Eq. 20/22 write it:
     ``z_fuse = Fuse(z_obs, gate_weight * Msg)``. :meth:`fuse` is the bare ``Fuse`` (the
@@ -40,6 +44,7 @@ class MessageFusion(TensorDictModuleBase):
         d_msg: int | None = None,
         hidden: int | None = None,
         context: bool = True,
+        init: str = CommConfig.message_init,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.MESSAGE, keys.GATE_WEIGHT),
         out_keys: Sequence[NestedKey] = (keys.Z_FUSE,),
@@ -52,6 +57,7 @@ class MessageFusion(TensorDictModuleBase):
         self.w_m = nn.Linear(d_msg, hidden, bias=False)
         self.w_c = nn.Linear(d, hidden) if context else None
         self.w_o = nn.Linear(hidden, d, bias=False)
+        init_message_layers((self.w_m, self.w_o), init)
 
     def fuse(self, z: torch.Tensor, message: torch.Tensor) -> torch.Tensor:
         """``Fuse(z, m)``: ``(*B, N, d)``, ``(*B, N, d_msg)`` -> ``(*B, N, d)``."""

@@ -16,7 +16,10 @@ Execution vs training. A gate with ``hard=None`` follows TorchRL's exploration t
 ``set_exploration_type(ExplorationType.DETERMINISTIC)`` (execution). Note that every TorchRL
 ``LossModule.forward`` (``UcmarLoss`` and a stock ``ClipPPOLoss`` alike) runs under its
 ``deterministic_sampling_mode``, ``DETERMINISTIC`` by default, so inside a loss a gate with
-``hard=None`` is in execution mode.
+``hard=None`` is in execution mode. The student gate's default ``mode="straight_through"``
+does not depend on the phase at all (the same weight, the hard ``g`` with a
+straight-through gradient, in collection, loss and execution), so the loss evaluates the
+policy that acted; its ``mode="soft"`` is the phase-dependent behaviour described here.
 
 Replay. A stochastic gate (:class:`RandomGate`, :class:`IC3NetGate`) stores its draw in the
 tensordict (``gate``). On a stored transition it reuses that draw instead of drawing, so any
@@ -41,6 +44,7 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from ucmar import keys
+from ucmar.config import GATE_MODES, CommConfig
 from ucmar.masking import active_mask
 
 _HARD_TYPES = (
@@ -113,10 +117,19 @@ class StudentGate(_Gate):
     """The teacher-supervised student gate ``g_hat = sigmoid(G_phi(z_obs))`` (Eq. 19, 21).
 
     ``G_phi`` is an MLP of the agent's own ``z_obs`` only (decentralised: agent i's gate
-    never depends on another agent). ``gate = 1[g_hat > threshold]`` (Eq. 21) always;
-    ``gate_weight = g_hat`` in training (soft, Eq. 20, gradients reach ``G_phi``) and
-    ``= gate`` in execution (hard, Eq. 22). See the module docstring for how ``hard=None``
-    is resolved.
+    never depends on another agent). ``gate = g = 1[g_hat > tau_g]`` (Eq. 21) always. What
+    multiplies ``Msg`` (``gate_weight``) depends on ``mode``:
+
+    - ``"straight_through"`` (default): ``w = g + (g_hat - sg(g_hat))`` in training *and*
+      execution. Its value is exactly ``g`` (``g_hat - sg(g_hat)`` is exactly 0), so the
+      policy is trained with the weight it executes (Eq. 22 in both phases, the loss's
+      ``DETERMINISTIC`` pass and the collector's ``RANDOM`` pass agree, the PPO ratio is 1
+      on the rollout's own data), while ``dw/dg_hat = 1`` lets the policy gradient reach
+      ``G_phi`` (the straight-through estimator). ``hard`` changes nothing in this mode.
+    - ``"soft"``: ``w = g_hat`` in training (Eq. 20, gradients reach ``G_phi``) and
+      ``w = g`` in execution (Eq. 22); see the module docstring for how ``hard=None`` is
+      resolved. Inside a TorchRL loss (``DETERMINISTIC``) the weight is then ``g`` while
+      the rollout used ``g_hat``: the behaviour before the fix, kept as an option.
 
     Keys:
         in: ``z_obs`` ``(*B, N, d)``, ``active`` bool ``(*B, N)`` (optional).
@@ -126,11 +139,13 @@ class StudentGate(_Gate):
         d: size of ``z_obs``.
         hidden: hidden width of ``G_phi``.
         threshold: ``tau_g`` of Eq. 21.
-        hard: True for execution, False for training, None to follow the exploration type.
+        hard: True for execution, False for training, None to follow the exploration type
+            (``mode="soft"`` only).
         detach_input: read ``z_obs`` without gradient (default), so that the gate loss (and
-            the policy gradient through the soft gate) train ``G_phi`` only, not the
+            the policy gradient through the gate weight) train ``G_phi`` only, not the
             encoder. With ``False`` the teacher's near-coin-flip targets early in training
             reach the shared encoder and slowed learning badly (docs/results.md).
+        mode: ``"straight_through"`` or ``"soft"`` (:data:`ucmar.config.GATE_MODES`).
     """
 
     def __init__(
@@ -140,6 +155,7 @@ class StudentGate(_Gate):
         threshold: float = 0.5,
         hard: bool | None = None,
         detach_input: bool = True,
+        mode: str = CommConfig.gate_mode,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE),
         out_keys: Sequence[NestedKey] = _GATE_KEYS,
@@ -147,6 +163,9 @@ class StudentGate(_Gate):
         super().__init__(in_keys, out_keys)
         if not 0.0 <= threshold <= 1.0:
             raise ValueError(f"threshold must lie in [0, 1], got threshold={threshold!r}")
+        if mode not in GATE_MODES:
+            raise ValueError(f"mode={mode!r} is not valid; expected one of {list(GATE_MODES)}")
+        self.mode = mode
         self.net = nn.Sequential(nn.Linear(d, hidden), nn.ELU(), nn.Linear(hidden, 1))
         self.threshold = float(threshold)
         self.hard = hard
@@ -160,8 +179,14 @@ class StudentGate(_Gate):
         z = tensordict.get(self.in_keys[0])
         prob = self.prob(z)
         gate = (prob > self.threshold).to(prob.dtype)
-        weight = gate if execution_mode(self.hard) else prob
-        return self._write(tensordict, prob, gate, weight, self._active(tensordict, z))
+        return self._write(tensordict, prob, gate, self.weight(prob, gate),
+                           self._active(tensordict, z))
+
+    def weight(self, prob: torch.Tensor, gate: torch.Tensor) -> torch.Tensor:
+        """``gate_weight`` from ``g_hat`` and ``g`` (see the class docstring)."""
+        if self.mode == "straight_through":
+            return gate + (prob - prob.detach())  # value g exactly, gradient d g_hat
+        return gate if execution_mode(self.hard) else prob
 
 
 class ConstantGate(_Gate):

@@ -17,7 +17,9 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from ucmar import keys
+from ucmar.config import CommConfig
 from ucmar.masking import active_mask
+from ucmar.modules.message_init import init_message_layers
 from ucmar.modules.neighbours import gather_agents
 
 
@@ -57,6 +59,8 @@ class AttentionMessenger(_Messenger):
         d: size of ``z_obs``.
         d_msg: size of the draft message and of the value (default ``d``).
         d_k: size of queries and keys (default ``d``).
+        init: ``"orthogonal"`` (``W_msg``, ``W_v`` orthogonal: the value path keeps the
+            norm of ``z``) or ``"default"`` (PyTorch's), see :mod:`ucmar.modules.message_init`.
     """
 
     def __init__(
@@ -64,6 +68,7 @@ class AttentionMessenger(_Messenger):
         d: int = 64,
         d_msg: int | None = None,
         d_k: int | None = None,
+        init: str = CommConfig.message_init,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.NEIGHBOURS, keys.NEIGHBOUR_MASK),
         out_keys: Sequence[NestedKey] = (keys.MESSAGE,),
@@ -76,6 +81,7 @@ class AttentionMessenger(_Messenger):
         self.w_q = nn.Linear(d, d_k, bias=False)
         self.w_k = nn.Linear(d_msg, d_k, bias=False)
         self.w_v = nn.Linear(d_msg, d_msg, bias=False)
+        init_message_layers((self.w_msg, self.w_v), init)
 
     def attend(
         self, z_obs: torch.Tensor, neighbours: torch.Tensor, mask: torch.Tensor
@@ -108,6 +114,7 @@ class TarMACMessenger(_Messenger):
     selected neighbours); ``c_i^r = sum_j alpha_ij v_j``. Between rounds the hidden state
     is updated, ``h <- h + tanh(W_u^r c^r)``; the output ``Msg_i`` is the last round's
     ``c_i^R``. Each round has its own parameters. Inactive receivers get exactly 0.
+    ``init="orthogonal"`` (default) makes the value path (``W_v^r``, ``W_u^r``) orthogonal.
 
     Keys:
         in: ``z_obs`` ``(*B, N, d)``, ``active`` bool ``(*B, N)`` (optional), and with
@@ -122,6 +129,7 @@ class TarMACMessenger(_Messenger):
         d_k: int | None = None,
         rounds: int = 2,
         use_neighbours: bool = False,
+        init: str = CommConfig.message_init,
         *,
         in_keys: Sequence[NestedKey] = (
             keys.Z_OBS,
@@ -144,6 +152,7 @@ class TarMACMessenger(_Messenger):
         self.w_k = nn.ModuleList(nn.Linear(d, d_k, bias=False) for _ in range(rounds))
         self.w_v = nn.ModuleList(nn.Linear(d, d_msg, bias=False) for _ in range(rounds))
         self.w_u = nn.ModuleList(nn.Linear(d_msg, d, bias=False) for _ in range(rounds - 1))
+        init_message_layers((*self.w_v, *self.w_u), init)  # the value path, as for attention
 
     def allowed(
         self,
@@ -203,6 +212,7 @@ class IC3NetAggregator(_Messenger):
         d: int = 64,
         d_msg: int | None = None,
         project: bool = True,
+        init: str = CommConfig.message_init,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.GATE, keys.ACTIVE),
         out_keys: Sequence[NestedKey] = (keys.MESSAGE,),
@@ -212,6 +222,7 @@ class IC3NetAggregator(_Messenger):
         if not project and d_msg != d:
             raise ValueError(f"project=False needs d_msg == d, got d_msg={d_msg}, d={d}")
         self.comm = nn.Linear(d, d_msg, bias=False) if project else nn.Identity()
+        init_message_layers((self.comm,) if project else (), init)
 
     def aggregate(self, h: torch.Tensor, gate: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
         """``h`` ``(*B, N, d)``, ``gate`` ``(*B, N, 1)``, ``active`` bool ``(*B, N)`` -> Msg."""

@@ -53,6 +53,7 @@ def actor_kwargs(comm: CommConfig, model: ModelConfig, obs_size: int = 11) -> di
     sel = comm.selector
     return dict(messenger=comm.messenger, gate=comm.gate, gate_value=comm.gate_value,
                 gate_p=comm.gate_p, tau_g=comm.tau_g, gate_detach=comm.gate_detach,
+                gate_mode=comm.gate_mode, message_init=comm.message_init,
                 rounds=comm.rounds, radius=sel.radius,
                 top_k=sel.top_k, distance=sel.distance, d=model.hidden,
                 conv_channels=model.conv_channels, encoder_kind=model.encoder,
