@@ -29,6 +29,8 @@ ON_TARGET = ("finish", "nothing")
 COLLISION_SYSTEMS = ("priority", "block_both", "soft")
 MESSENGERS = ("none", "attention", "tarmac", "ic3net")
 GATES = ("constant", "random", "student", "ic3net")
+GATE_MODES = ("straight_through", "soft")
+MESSAGE_INITS = ("orthogonal", "default")
 DISTANCES = ("chebyshev", "manhattan", "euclidean")
 TEACHER_TARGETS = ("binary", "soft", "action_flip")
 RECURRENT_CELLS = ("gru", "lstm")
@@ -83,10 +85,11 @@ class SelectorConfig:
 @dataclass
 class TeacherConfig:
     target: str = "binary"  # binary (BCE) | soft (MSE) | action_flip (BCE)
-    eps: float = 0.0  # margin of the binary target (Eq. 29)
+    eps: float = 0.0  # margin of the binary target (Eq. 29), used when percentile is null
     eta: float = 0.1  # temperature of the soft target (Eq. 30)
-    percentile: float | None = None  # threshold dH at this percentile instead of eps
-    class_balanced: bool = False
+    percentile: float | None = 75.0  # binary: threshold dH at this batch percentile (not eps)
+    class_balanced: bool = True  # binary targets: each class weighs 1/2 in the gate loss
+    weight_half_life: int | None = None  # frames over which beta_g halves; null: constant
 
 
 @dataclass
@@ -98,6 +101,8 @@ class CommConfig:
     gate_p: float = 0.5  # for gate=random
     tau_g: float = 0.5  # hard-gate threshold at execution (Eq. 21)
     gate_detach: bool = True  # the student gate reads z_obs without gradient (G_phi only)
+    gate_mode: str = "straight_through"  # straight_through (hard g, ST gradient) | soft (g_hat)
+    message_init: str = "orthogonal"  # orthogonal (live message path) | default (PyTorch's)
     rounds: int = 2  # TarMAC rounds
     selector: SelectorConfig = field(default_factory=SelectorConfig)
     teacher: TeacherConfig = field(default_factory=TeacherConfig)
@@ -173,6 +178,8 @@ CHOICES = {
     "env.collision_system": COLLISION_SYSTEMS,
     "comm.messenger": MESSENGERS,
     "comm.gate": GATES,
+    "comm.gate_mode": GATE_MODES,
+    "comm.message_init": MESSAGE_INITS,
     "comm.selector.distance": DISTANCES,
     "comm.teacher.target": TEACHER_TARGETS,
     "model.recurrent": (None, *RECURRENT_CELLS),

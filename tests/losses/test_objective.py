@@ -161,3 +161,13 @@ def test_value_estimator_is_gae_with_the_losss_keys():
 
 def test_ucmar_loss_is_a_clip_ppo_loss():
     assert issubclass(UcmarLoss, ClipPPOLoss)
+
+
+def test_gate_loss_weight_halves_every_half_life():
+    loss = make_loss(beta_g=2.0, beta_g_half_life=1000)
+    assert [loss.set_frames(f) for f in (0, 1000, 3000)] == pytest.approx([2.0, 1.0, 0.25])
+    assert loss.beta_g == pytest.approx(0.25)  # the weight in force for the next update
+    constant = make_loss(beta_g=2.0)
+    assert constant.set_frames(10**6) == 2.0
+    with pytest.raises(ValueError, match="beta_g_half_life=0.*> 0"):
+        make_loss(beta_g_half_life=0)

@@ -10,6 +10,7 @@ from ucmar.losses import (
     communication_cost,
     entropy_reduction,
     gate_loss,
+    gate_precision_recall,
     gate_targets,
     top2_entropy,
 )
@@ -146,13 +147,16 @@ def test_teacher_gate_loss_hand_case():
     assert out["loss_gate"].item() == pytest.approx(-math.log(0.6), abs=1e-6)
 
 
-def test_teacher_options_validated():
-    with pytest.raises(ValueError, match="percentile"):
-        TeacherGateLoss(lambda z: z, lambda z, m: z, target="soft", percentile=50)
+def test_teacher_options_validated_and_binary_only_options_unused_elsewhere():
     with pytest.raises(ValueError, match="percentile"):
         TeacherGateLoss(lambda z: z, lambda z, m: z, percentile=150)
-    with pytest.raises(ValueError, match="class_balanced"):
-        TeacherGateLoss(lambda z: z, lambda z, m: z, target="soft", class_balanced=True)
+    # the experiment default (percentile, class balancing) must not block another target
+    soft = TeacherGateLoss(lambda z: z, lambda z, m: z, target="soft", percentile=75,
+                           class_balanced=True)
+    assert soft.percentile is None and soft.class_balanced is False
+    flip = TeacherGateLoss(lambda z: z, lambda z, m: z, target="action_flip", percentile=75,
+                           class_balanced=True)
+    assert flip.percentile is None and flip.class_balanced is True
 
 
 def test_teacher_on_the_ucmar_actor_trains_only_the_gate():
@@ -181,3 +185,58 @@ def test_teacher_on_the_ucmar_actor_trains_only_the_gate():
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in parts.gate.parameters())
     assert all(p.grad is None for p in parts.head.parameters())
     assert all(p.grad is None for p in parts.fusion.parameters())
+
+
+def test_gate_precision_recall_by_hand():
+    gate = torch.tensor([1.0, 1.0, 0.0, 1.0, 0.0, 1.0])
+    target = torch.tensor([1.0, 0.0, 1.0, 1.0, 0.0, 1.0])
+    mask = torch.tensor([True, True, True, True, True, False])
+    # open among the masked: 0, 1, 3; wanted: 0, 2, 3; both: 0, 3
+    precision, recall = gate_precision_recall(gate, target, mask)
+    assert precision == pytest.approx(2 / 3) and recall == pytest.approx(2 / 3)
+    precision, recall = gate_precision_recall(torch.zeros(3), torch.zeros(3))
+    assert math.isnan(precision) and math.isnan(recall)
+
+
+def message_td():
+    """Five agents, two actions, logits = z (d = 2) and Fuse(z, m) = z + m:
+    a: z (1, 1) uniform, m (1, 0): z_full (2, 1), p = sigmoid(1); rel 1/sqrt2
+    b: z (2, 0), m (-2, 0): z_full uniform; rel 1
+    c: z (0, 3), m 0: nothing changes
+    d: no neighbour (excluded from the message statistics); e: inactive."""
+    z = torch.tensor([[[1.0, 1.0], [2.0, 0.0], [0.0, 3.0], [1.0, 0.0], [4.0, 0.0]]])
+    m = torch.tensor([[[1.0, 0.0], [-2.0, 0.0], [0.0, 0.0], [5.0, 5.0], [1.0, 1.0]]])
+    agents = TensorDict({
+        "z_obs": z, "message": m,
+        "neighbour_mask": torch.tensor([[[True], [True], [True], [False], [True]]]),
+        "active": torch.tensor([[True, True, True, True, False]]),
+        "gate": torch.tensor([[[1.0], [1.0], [0.0], [1.0], [0.0]]]),
+    }, [1, 5])
+    return TensorDict({"agents": agents}, [1])
+
+
+def test_message_statistics_by_hand():
+    from ucmar.losses import message_statistics
+
+    def h(p):
+        return -(p * math.log(p) + (1 - p) * math.log(1 - p))
+
+    s1, s2 = 1 / (1 + math.exp(-1)), 1 / (1 + math.exp(-2))
+    dh_a, dh_b = LN2 - h(s1), h(s2) - LN2  # 0.1109, -0.3278
+    kl_a = LN2 - h(s1)  # KL(p || uniform) = ln 2 - H(p) for two actions
+    kl_b = 0.5 * (math.log(0.5 / s2) + math.log(0.5 / (1 - s2)))  # KL(uniform || p_obs)
+    teacher = TeacherGateLoss(lambda z: z, lambda z, m: z + m, eps=0.05)
+    out = message_statistics(message_td(), lambda z: z, lambda z, m: z + m, eps=0.05,
+                             teacher=teacher)
+    assert out["message_rel_change"] == pytest.approx(1 / math.sqrt(2), rel=1e-5)  # of 0, .71, 1
+    assert out["message_kl"] == pytest.approx((kl_a + kl_b + 0.0) / 3, rel=1e-5)
+    # dH sorted (dh_b, 0, dh_a); linear interpolation at positions 0.2, 1, 1.8
+    assert out["dh_q10"] == pytest.approx(dh_b * 0.8, abs=1e-6)
+    assert out["dh_q50"] == pytest.approx(0.0, abs=1e-6)
+    assert out["dh_q90"] == pytest.approx(dh_a * 0.8, abs=1e-6)
+    assert out["dh_above_eps"] == pytest.approx(1 / 3)
+    # targets y = 1[dH > 0.05]: a only (d has no neighbour); open among active: a, b, d
+    assert out["gate_precision"] == pytest.approx(1 / 3) and out["gate_recall"] == 1.0
+    no_teacher = message_statistics(message_td(), lambda z: z, lambda z, m: z + m)
+    assert "gate_precision" not in no_teacher
+    assert no_teacher["dh_above_eps"] == pytest.approx(1 / 3)  # dH > 0: a only

@@ -13,7 +13,9 @@ from ucmar.losses.teacher import (
     communication_cost,
     entropy_reduction,
     gate_loss,
+    gate_precision_recall,
     gate_targets,
+    message_statistics,
     top2_entropy,
 )
 from ucmar.losses.value import OnePassGAE
@@ -26,7 +28,9 @@ __all__ = [
     "communication_cost",
     "entropy_reduction",
     "gate_loss",
+    "gate_precision_recall",
     "gate_targets",
+    "message_statistics",
     "quantile_huber_elementwise",
     "quantile_huber_loss",
     "quantile_midpoints",

@@ -18,8 +18,16 @@ them. One actor forward serves all terms (the shared-trunk pattern of ClipPPOLos
 docstring, with the critic reading the actor's output): the actor fills ``z_obs``,
 ``message``, ``gate_prob``, ``z_fuse`` and ``logits`` into the minibatch, and the critic
 (Eq. 33) and the teacher read them. Stochastic gates replay the draw stored in the
-minibatch (``gate_sampled``, see :mod:`ucmar.modules.gates`); deterministic ones (the
+minibatch (``gate``, see :mod:`ucmar.modules.gates`); deterministic ones (the
 student gate) are recomputed.
+
+Gate consistency. Every TorchRL loss runs its actor under ``ExplorationType.DETERMINISTIC``
+(its ``deterministic_sampling_mode``), the collector under ``RANDOM``. The student gate's
+default ``gate_mode="straight_through"`` gives the same weight, ``g + g_hat - sg(g_hat)``
+(value ``g``), in both, so the ratio is computed for the policy that acted (exactly 1 on
+the rollout's own data, ``tests/losses/test_gate_consistency.py``). With
+``gate_mode="soft"`` (the behaviour before issue 12) the rollout used ``g_hat`` and the
+loss uses ``g``: the ratio then compares two different policies.
 """
 
 from __future__ import annotations
@@ -90,6 +98,9 @@ class UcmarLoss(ClipPPOLoss):
         beta_v, beta_g, beta_c, beta_e: the weights of Eq. 36.
         kappa: quantile Huber threshold.
         normalize_advantage: standardise advantages over the active agents of the minibatch.
+        beta_g_half_life: frames over which the gate-loss weight halves,
+            ``beta_g(f) = beta_g * 0.5 ** (f / half_life)`` (set ``f`` with
+            :meth:`set_frames`); None (default) keeps ``beta_g`` constant.
 
     Examples:
         >>> loss = UcmarLoss(policy, clip_epsilon=0.2)
@@ -121,7 +132,7 @@ class UcmarLoss(ClipPPOLoss):
     default_value_estimator = ValueEstimators.MAGAE
 
     def __init__(self, policy, *, clip_epsilon=0.2, beta_v=0.5, beta_g=1.0, beta_c=0.0,
-                 beta_e=0.01, kappa=1.0, normalize_advantage=True):
+                 beta_e=0.01, kappa=1.0, normalize_advantage=True, beta_g_half_life=None):
         super().__init__(
             policy.actor, policy.critic, clip_epsilon=clip_epsilon, entropy_coeff=beta_e,
             critic_coeff=beta_v, normalize_advantage=normalize_advantage, functional=False,
@@ -129,7 +140,11 @@ class UcmarLoss(ClipPPOLoss):
         )
         self.value_network = policy.value
         self.teacher = policy.teacher
+        if beta_g_half_life is not None and not beta_g_half_life > 0:
+            raise ValueError(f"beta_g_half_life={beta_g_half_life!r} is not valid; expected "
+                             "a number of frames > 0, or None for a constant beta_g")
         self.beta_v, self.beta_g, self.beta_c = beta_v, beta_g, beta_c
+        self.beta_g_initial, self.beta_g_half_life = beta_g, beta_g_half_life
         self.kappa = kappa
         self._actor_pass: _ActorPass | None = None
 
@@ -179,6 +194,13 @@ class UcmarLoss(ClipPPOLoss):
         return self.critic_coeff * loss.unsqueeze(-1), None, None
 
     # --- the teacher: its own term ---------------------------------------------------------
+    def set_frames(self, frames: int) -> float:
+        """Decay the gate-loss weight to ``frames`` collected so far (a no-op without a
+        half-life); returns the weight now in force."""
+        if self.beta_g_half_life is not None:
+            self.beta_g = self.beta_g_initial * 0.5 ** (frames / self.beta_g_half_life)
+        return self.beta_g
+
     def loss_gate(self, tensordict: TensorDictBase) -> TensorDict:
         """``beta_g L_gate`` and ``beta_c L_comm`` (Eq. 31, 38) and the teacher's statistics,
         on the actor-filled ``tensordict``; empty without a teacher."""

@@ -160,8 +160,14 @@ class TeacherGateLoss(TensorDictModuleBase):
             callable ``z -> logits``).
         fusion: the fusion (a module with ``fuse(z, m)``, e.g. :class:`MessageFusion`, or any
             callable ``(z, m) -> z_fuse``).
-        target, eps, eta, percentile: see :func:`gate_targets`.
-        class_balanced: see :func:`gate_loss`.
+        target, eps, eta, percentile: see :func:`gate_targets`; ``percentile`` is used by
+            ``target="binary"`` only (as ``eta`` by ``"soft"`` only), so that the experiment
+            default (``comm.teacher.percentile``) does not stand in the way of another target.
+        class_balanced: see :func:`gate_loss`; binary targets (``"binary"``,
+            ``"action_flip"``) only, unused for ``"soft"``.
+
+    The defaults here are the paper's Eq. 29 (``eps = 0``); the experiments' default
+    target is :class:`~ucmar.config.TeacherConfig`'s (docs/components.md).
     """
 
     def __init__(
@@ -193,10 +199,6 @@ class TeacherGateLoss(TensorDictModuleBase):
             raise ValueError(f"target={target!r} is not one of {TARGETS}")
         if percentile is not None and not 0 <= percentile <= 100:
             raise ValueError(f"percentile must lie in [0, 100], got percentile={percentile!r}")
-        if percentile is not None and target != "binary":
-            raise ValueError(f"percentile applies to target='binary' only, got target={target!r}")
-        if class_balanced and target == "soft":
-            raise ValueError("class_balanced needs binary targets, got target='soft'")
         self.in_keys = list(in_keys)
         self.out_keys = list(out_keys)
         # kept as plain callables, not submodules: their parameters belong to the actor
@@ -205,8 +207,8 @@ class TeacherGateLoss(TensorDictModuleBase):
         self.target = target
         self.eps = eps
         self.eta = eta
-        self.percentile = percentile
-        self.class_balanced = class_balanced
+        self.percentile = percentile if target == "binary" else None
+        self.class_balanced = class_balanced and target != "soft"
 
     def _active(self, tensordict: TensorDictBase, lead: torch.Size) -> torch.Tensor:
         """Bool ``(*B, N, 1)``; ``lead`` is ``(*B, N)``."""
@@ -267,3 +269,76 @@ class TeacherGateLoss(TensorDictModuleBase):
             },
             batch_size=[],
         )
+
+
+def gate_precision_recall(
+    gate: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None
+) -> tuple[float, float]:
+    """Precision ``P(y = 1 | g = 1)`` and recall ``P(g = 1 | y = 1)`` of the hard gate ``g``
+    against the teacher's target ``y`` (binarised at 0.5), over the agents where ``mask``
+    is True; NaN where the denominator is empty (no open gate, no positive target)."""
+    valid = torch.ones_like(gate, dtype=torch.bool) if mask is None else mask.expand_as(gate)
+    opened = (gate > 0.5) & valid
+    wanted = (target > 0.5) & valid
+    hits = float((opened & wanted).sum())
+    n_open, n_wanted = float(opened.sum()), float(wanted.sum())
+    precision = hits / n_open if n_open else float("nan")
+    recall = hits / n_wanted if n_wanted else float("nan")
+    return precision, recall
+
+
+@torch.no_grad()
+def message_statistics(
+    tensordict: TensorDictBase,
+    head: Callable[[torch.Tensor], torch.Tensor],
+    fuse: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    *,
+    eps: float = 0.0,
+    teacher: TeacherGateLoss | None = None,
+) -> dict[str, float]:
+    """How much the (ungated) message moves the policy, and the teacher's ``dH``, on an
+    actor-filled tensordict (a rollout): floats for one row of ``metrics.csv``.
+
+    Over the *informative* agents (active, with at least one neighbour when
+    ``neighbour_mask`` is present), with ``z_full = Fuse(z_obs, Msg)`` (Eq. 25):
+
+    - ``message_rel_change``: the median of ``|z_full - z_obs| / |z_obs|``;
+    - ``message_kl``: the mean ``KL(pi_full || pi_obs)`` in nats;
+    - ``dh_q10``, ``dh_q50``, ``dh_q90``: quantiles of ``dH`` (Eq. 27);
+    - ``dh_above_eps``: the fraction with ``dH > eps`` (the binary target's positives);
+    - with a ``teacher`` and a stored ``gate``: ``gate_precision``, ``gate_recall`` of the
+      hard gate against that teacher's target (:func:`gate_precision_recall`), over the
+      active agents.
+
+    All NaN when no agent is informative.
+    """
+    z_obs = tensordict.get(keys.Z_OBS)
+    lead = z_obs.shape[:-1]
+    active = active_mask(tensordict, keys.ACTIVE, lead)
+    neighbour_mask = tensordict.get(keys.NEIGHBOUR_MASK, None)
+    has_neighbour = None if neighbour_mask is None else neighbour_mask.any(-1)
+    informative = active if has_neighbour is None else active & has_neighbour
+    z_full = fuse(z_obs, tensordict.get(keys.MESSAGE))
+    logits_obs, logits_full = head(z_obs), head(z_full)
+    rel = (z_full - z_obs).norm(dim=-1) / z_obs.norm(dim=-1).clamp_min(1e-12)
+    log_p_full = torch.log_softmax(logits_full, -1)
+    kl = (log_p_full.exp() * (log_p_full - torch.log_softmax(logits_obs, -1))).sum(-1)
+    dh = entropy_reduction(logits_obs, logits_full)
+    out = dict.fromkeys(("message_rel_change", "message_kl", "dh_q10", "dh_q50", "dh_q90",
+                         "dh_above_eps"), float("nan"))
+    if informative.any():
+        dh_valid = dh[informative]
+        q10, q50, q90 = torch.quantile(dh_valid, dh_valid.new_tensor([0.1, 0.5, 0.9])).tolist()
+        out.update(message_rel_change=float(rel[informative].median()),
+                   message_kl=float(kl[informative].mean()), dh_q10=q10, dh_q50=q50,
+                   dh_q90=q90, dh_above_eps=float((dh_valid > eps).float().mean()))
+    gate = tensordict.get(keys.GATE, None)
+    if teacher is not None and gate is not None:
+        y = gate_targets(dh.unsqueeze(-1), None if has_neighbour is None
+                         else has_neighbour.unsqueeze(-1), target=teacher.target,
+                         eps=teacher.eps, eta=teacher.eta, percentile=teacher.percentile,
+                         mask=active.unsqueeze(-1), logits_obs=logits_obs,
+                         logits_full=logits_full)
+        precision, recall = gate_precision_recall(gate, y, active.unsqueeze(-1))
+        out.update(gate_precision=precision, gate_recall=recall)
+    return out

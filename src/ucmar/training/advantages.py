@@ -12,7 +12,12 @@ from ucmar.losses.value import OnePassGAE
 def penalise_communication(batch: TensorDictBase, penalty: float, team: bool) -> None:
     """``r_i <- r_i - lambda * g_i`` with the hard gate ``g_i`` the agent used at that step
     (Eq. 12: the team reward minus ``lambda * sum_i g_i``, split over the agents; with a
-    shared team reward every agent pays the mean ``lambda * mean_i g_i``). In place."""
+    shared team reward every agent pays the mean ``lambda * mean_i g_i``). In place.
+
+    ``g_i`` is the stored ``gate``. With the default straight-through student gate it is
+    exactly the weight that multiplied the message (``gate_weight``, tested in
+    ``tests/losses/test_gate_consistency.py``), so the penalty charges what the policy
+    received; with ``comm.gate_mode=soft`` the rollout's weight was ``g_hat`` instead."""
     if penalty == 0.0 or keys.GATE not in batch.keys(True):
         return
     gate = batch.get(keys.GATE) * batch.get(keys.ACTIVE).unsqueeze(-1)

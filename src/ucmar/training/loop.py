@@ -22,6 +22,7 @@ from ucmar import keys
 from ucmar.config import ConfigError, ExperimentConfig, as_dict, to_dataclass, validate
 from ucmar.envs.factory import make_env_from_config, with_policy_transforms
 from ucmar.losses import UcmarLoss
+from ucmar.losses.teacher import message_statistics
 from ucmar.masking import masked_mean
 from ucmar.metrics import TASK_METRICS, episode_metrics, message_degree
 from ucmar.modules.policy import Policy
@@ -76,7 +77,8 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
     env = with_policy_transforms(base_env, policy.parts.core)
     loss_fn = UcmarLoss(policy, clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
                         beta_g=algo.beta_g, beta_c=algo.beta_c, beta_e=algo.beta_e,
-                        kappa=algo.kappa, normalize_advantage=algo.normalize_advantage)
+                        kappa=algo.kappa, normalize_advantage=algo.normalize_advantage,
+                        beta_g_half_life=cfg.comm.teacher.weight_half_life)
     loss_fn.make_value_estimator(gamma=algo.gamma, lmbda=algo.gae_lambda)
     optimiser = torch.optim.Adam(policy.parameters(), lr=algo.lr)
 
@@ -117,6 +119,11 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
             t_collect = time.perf_counter() - t0
             # --- returns: communication penalty (Eq. 12), then per-agent GAE on V_wc
             penalise_communication(batch, algo.comm_penalty, cfg.env.reward.team)
+            # the message's effect and dH on this rollout, before the update trains on it
+            message_row = message_statistics(batch, policy.parts.head.logits,
+                                             policy.parts.fusion.fuse, eps=cfg.comm.teacher.eps,
+                                             teacher=policy.teacher)
+            message_row["beta_g"] = loss_fn.set_frames(iteration * frames_per_batch)
             with torch.no_grad():
                 loss_fn.value_estimator(batch)
 
@@ -151,6 +158,7 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
             row = {"iteration": iteration, "frames": frames,
                    "agent_steps": frames * cfg.env.num_agents}
             row.update(rollout_stats(batch))
+            row.update(message_row)
             row.update({k: v / updates for k, v in sums.items()})
             elapsed = time.perf_counter() - t0
             row.update(fps=frames_per_batch / elapsed, collect_s=t_collect, iteration_s=elapsed)
