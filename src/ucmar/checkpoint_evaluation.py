@@ -40,6 +40,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ucmar import keys, run_files
 from ucmar.config import (
+    OBSERVATION_CHANNELS,
     ConfigError,
     EnvConfig,
     EvalConfig,
@@ -53,7 +54,7 @@ from ucmar.training.checkpoint import CheckpointError, load_checkpoint
 EVAL_SUMMARY = run_files.EVAL_SUMMARY_JSON
 EVAL_EPISODES = run_files.EVAL_EPISODES_CSV
 # env keys that shape the network's input/output; all others may differ (OOD, zero-shot)
-INTERFACE_KEYS = ("obs_radius",)
+INTERFACE_KEYS = ("obs_radius", "observation")
 
 
 class IncompatibleCheckpointError(CheckpointError):
@@ -61,17 +62,25 @@ class IncompatibleCheckpointError(CheckpointError):
 
 
 def interface_mismatches(trained_env: dict, eval_env: dict) -> list[str]:
-    """The interface keys (:data:`INTERFACE_KEYS`) whose values differ, as sentences."""
+    """The interface keys (:data:`INTERFACE_KEYS`) whose values differ, as sentences (each
+    naming the ``(C, S, S)`` views of both sides where they are known)."""
     out = []
     for key in INTERFACE_KEYS:
         a, b = trained_env.get(key), eval_env.get(key)
         if a != b:
-            extra = ""
-            if key == "obs_radius" and isinstance(a, int) and isinstance(b, int):
-                extra = (f" (the network reads observations (3, {2 * a + 1}, {2 * a + 1}), "
-                         f"the env would give (3, {2 * b + 1}, {2 * b + 1}))")
+            want, got = _view_shape(trained_env), _view_shape(eval_env)
+            extra = (f" (the network reads observations {want}, the env would give {got})"
+                     if want and got else "")
             out.append(f"env.{key}: checkpoint {a!r} != requested {b!r}{extra}")
     return out
+
+
+def _view_shape(env: dict) -> tuple[int, int, int] | None:
+    """``(C, S, S)`` of an env config dict, or None where its keys are not valid."""
+    radius, observation = env.get("obs_radius"), env.get("observation", EnvConfig.observation)
+    if not isinstance(radius, int) or observation not in OBSERVATION_CHANNELS:
+        return None
+    return OBSERVATION_CHANNELS[observation], 2 * radius + 1, 2 * radius + 1
 
 
 def env_differences(trained_env: dict, eval_env: dict) -> dict[str, list]:
@@ -112,7 +121,7 @@ def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = 
     """
     from ucmar.envs.check import ENV_ARGUMENT_ERRORS
     from ucmar.envs.factory import make_env_from_config
-    from ucmar.strategies import build_policy
+    from ucmar.strategies import build_policy, observation_shape
 
     path = Path(path)
     ckpt = load_checkpoint(path)
@@ -144,9 +153,9 @@ def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = 
         probe_env = make_env_from_config(env_cfg, num_envs=1, seed=0, split="eval")
     except ENV_ARGUMENT_ERRORS as exc:
         raise ConfigError(f"the requested env cannot be built: {exc}") from exc
-    side = 2 * trained.env.obs_radius + 1
+    in_channels, side = observation_shape(trained.env)
     try:
-        policy = build_policy(trained.comm, trained.model, side)
+        policy = build_policy(trained.comm, trained.model, side, in_channels)
     except ValueError as exc:
         raise CheckpointError(f"{str(path)!r}: {exc}") from exc
     got = tuple(probe_env.observation_spec[keys.OBSERVATION].shape[-3:])

@@ -39,7 +39,10 @@ TEACHER_TARGETS = ("binary", "soft", "action_flip")
 RECURRENT_CELLS = ("gru", "lstm")
 ENCODERS = ("cnn", "mlp")
 PRECISIONS = ("fp32", "bf16")
-OBSERVATIONS = ("pogema", "guided")
+# observation name -> channels C of its (C, S, S) view: the paper's 3 (obstacles, agents,
+# goal), or those plus 4 guidance channels (one per move; ucmar.envs.pogema)
+OBSERVATION_CHANNELS = {"pogema": 3, "guided": 7}
+OBSERVATIONS = tuple(OBSERVATION_CHANNELS)
 LOGGER_BACKENDS = ("csv", "wandb", "tensorboard", "none")
 LOGGER_MODES = ("offline", "online", "disabled")
 
@@ -340,7 +343,6 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     check_seeds_threads_and_finite(cfg)
     if training:
         check_horizon(cfg)
-    check_observation_wiring(cfg)
     return cfg
 
 
@@ -367,21 +369,6 @@ def _leaves(tree: dict, prefix: str = ""):
             yield from _leaves(value, f"{prefix}{key}.")
         else:
             yield f"{prefix}{key}", value
-
-
-def check_observation_wiring(cfg: ExperimentConfig) -> None:
-    """Refuse ``env.observation=guided`` for policies, which read 3 channels only.
-
-    The env side is complete (``PogemaEnv(observation="guided")`` gives 7 channels); what
-    is missing is ``in_channels`` from the env's ``core.observation_channels`` through
-    ``ucmar.strategies.build_policy`` into ``build_actor``. Delete this check when that is
-    wired.
-    """
-    if cfg.env.observation != "pogema":
-        raise ConfigError(
-            f"env.observation={cfg.env.observation!r} is not usable for a policy yet: the env "
-            "gives 7 channels, the policy builder (ucmar.strategies.build_policy) builds a "
-            "3-channel encoder; use env.observation=pogema")
 
 
 def check_horizon(cfg: ExperimentConfig) -> None:

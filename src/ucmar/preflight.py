@@ -35,10 +35,11 @@ def check_policy(cfg: ExperimentConfig) -> None:
     """Build the strategy's policy once (a registered ``comm.name``, parts that fit
     together); :class:`ConfigError` otherwise. Training seeds torch afterwards, so this
     draws nothing a run would see."""
-    from ucmar.strategies import build_policy
+    from ucmar.strategies import build_policy, observation_shape
 
     try:
-        build_policy(cfg.comm, cfg.model, 2 * cfg.env.obs_radius + 1)
+        in_channels, side = observation_shape(cfg.env)
+        build_policy(cfg.comm, cfg.model, side, in_channels)
     except ConfigError:
         raise
     except ValueError as exc:

@@ -64,6 +64,10 @@ def test_refuses_an_obs_radius_mismatch_before_any_work(tiny_run, tmp_path):
     assert isinstance(info.value, CheckpointError)
     assert not out.exists()
     assert interface_mismatches({"obs_radius": 5, "size": 8}, {"obs_radius": 5, "size": 30}) == []
+    guided = {"obs_radius": 2, "observation": "guided"}  # 3 + 4 channels, side 2 * 2 + 1
+    assert interface_mismatches(guided, {"obs_radius": 2, "observation": "pogema"}) == [
+        "env.observation: checkpoint 'guided' != requested 'pogema' (the network reads "
+        "observations (7, 5, 5), the env would give (3, 5, 5))"]
 
 
 def test_missing_corrupt_checkpoint_and_bad_env(tiny_run, tmp_path):

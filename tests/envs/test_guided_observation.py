@@ -1,12 +1,27 @@
-"""The guidance channels of env.observation=guided, by hand on a 3x3 map."""
+"""The guidance channels of env.observation=guided, by hand on a 3x3 map, and a policy
+that reads them (built, trained one iteration, evaluated; refused on 3 channels)."""
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
+import torch
+from helpers import tiny_config
 from test_env import RIGHT, scripted
 
 from ucmar import keys
-from ucmar.config import ConfigError, EnvConfig, ExperimentConfig, validate
+from ucmar.checkpoint_evaluation import IncompatibleCheckpointError, load_for_evaluation
+from ucmar.config import (
+    CommConfig,
+    ConfigError,
+    EnvConfig,
+    ExperimentConfig,
+    ModelConfig,
+    validate,
+)
 from ucmar.envs import make_env
+from ucmar.strategies import build_policy, observation_shape
+from ucmar.training.loop import train
 
 # goal A at (2, 2), a wall at (1, 1); shortest-path distances to A:
 #   4 3 2
@@ -62,6 +77,45 @@ def test_bad_observation_kind_is_refused():
         validate(cfg)
 
 
-def test_guided_is_refused_for_policies_until_the_builder_reads_its_channels():
-    with pytest.raises(ConfigError, match="3-channel encoder"):
-        validate(ExperimentConfig(env=EnvConfig(observation="guided")))
+def _first_conv(policy):
+    return next(m for m in policy.parts.encoder.modules() if isinstance(m, torch.nn.Conv2d))
+
+
+def test_a_guided_policy_reads_the_seven_channels_of_the_guided_env():
+    env = make_env("random", num_agents=3, size=8, obs_radius=2, max_steps=8, seed=0,
+                   observation="guided")
+    assert observation_shape(EnvConfig(observation="guided", obs_radius=2)) == (7, 5)
+    torch.manual_seed(0)
+    policy = build_policy(CommConfig(), ModelConfig(hidden=16, conv_channels=8,
+                                                    message_dim=16, quantiles=4),
+                          env.core.observation_side, env.core.observation_channels)
+    assert policy.parts.encoder.in_channels == 7
+    assert _first_conv(policy).weight.shape[1] == 7  # (c, C, 3, 3)
+    td = env.reset()
+    with torch.no_grad():
+        logits = policy.actor(td.clone()).get(keys.LOGITS)
+        assert logits.shape == (3, 5)  # (N, actions)
+        # the guidance channels reach the logits: without them the logits change
+        blind = td.clone()
+        blind.get(keys.OBSERVATION)[..., 3:, :, :] = 0
+        assert td.get(keys.OBSERVATION)[..., 3:, :, :].sum() > 0
+        assert not torch.allclose(policy.actor(blind).get(keys.LOGITS), logits)
+
+
+def test_one_training_iteration_on_the_guided_env_and_its_checkpoint_interface(tmp_path):
+    base = tiny_config(tmp_path / "run")
+    cfg = replace(base, env=replace(base.env, observation="guided"),
+                  algo=replace(base.algo, total_frames=32))  # 2 envs x 16 steps: 1 iteration
+    policy, row = train(cfg)
+    assert policy.parts.encoder.in_channels == 7
+    assert row["iteration"] == 0 and row["frames"] == 32  # the first and only iteration
+    assert all(np.isfinite(v) for k, v in row.items() if k.startswith("loss_"))
+    checkpoint = tmp_path / "run" / "checkpoint.pt"
+    _, trained, _, loaded = load_for_evaluation(checkpoint, episodes=2, num_envs=1)
+    assert trained.env.observation == "guided" and loaded.parts.encoder.in_channels == 7
+    # POGEMA's 3-channel observations are a different interface: refused, both shapes named
+    with pytest.raises(IncompatibleCheckpointError,
+                       match=r"env.observation: checkpoint 'guided' != requested 'pogema'"
+                             r".*\(7, 11, 11\).*\(3, 11, 11\)"):
+        load_for_evaluation(checkpoint, replace(trained.env, observation="pogema"),
+                            episodes=2, num_envs=1)

@@ -10,6 +10,7 @@ from ucmar import keys
 from ucmar.envs import PogemaEnv
 from ucmar.envs.maps import generate
 from ucmar.evaluation import with_policy_transforms
+from ucmar.integrations.export import export_policy
 from ucmar.integrations.pogema import ObservationTypeError, PogemaAgent, observations_to_arrays
 from ucmar.modules import hard_gates
 
@@ -126,3 +127,14 @@ def test_sampled_actions_from_policy_pt_are_reproducible_under_a_seed(exported):
     torch.manual_seed(3)
     b = pogema_actions(agent, inst, "nothing", "soft")
     assert np.array_equal(a, b) and set(np.unique(a)) <= set(range(5))
+
+
+def test_a_guided_policy_is_refused_saying_why(tmp_path):
+    parts = tiny_parts("none", in_channels=7)  # env.observation=guided: 3 + 4 guidance
+    with hard_gates(parts.gate):
+        torch.save(parts.actor, tmp_path / "policy.pt")
+    export_policy(parts, tmp_path / "policy.pt2")
+    for name in ("policy.pt", "policy.pt2"):
+        with pytest.raises(ValueError, match="reads 7-channel observations.*builds POGEMA's 3"
+                                             ".*static map"):
+            PogemaAgent.load(tmp_path / name, greedy=True)

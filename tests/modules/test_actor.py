@@ -118,8 +118,8 @@ def test_a_registered_strategy_with_its_own_messenger_runs_it(agent_td):
     from ucmar.strategies import build_from_config, build_policy, register_strategy
 
     @register_strategy("counting")
-    def build_counting(comm, model, obs_size):
-        return build_from_config(comm, model, obs_size,
+    def build_counting(comm, model, obs_size, in_channels):
+        return build_from_config(comm, model, obs_size, in_channels,
                                  messenger=CountingMessenger(model.hidden, model.message_dim))
 
     try:

@@ -50,11 +50,18 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ucmar import keys
-from ucmar.config import COLLISION_SYSTEMS, OBSERVATIONS, ON_TARGET, RewardConfig
+from ucmar.config import (
+    COLLISION_SYSTEMS,
+    OBSERVATION_CHANNELS,
+    OBSERVATIONS,
+    ON_TARGET,
+    RewardConfig,
+)
 from ucmar.envs.maps import MAP_FAMILIES, MapInstance, bfs_distances, generate
 
 MOVES = np.array(GridConfig().MOVES, dtype=np.int64)  # (5, 2): wait, up, down, left, right
-GUIDANCE_CHANNELS = 4  # one per move: up, down, left, right
+# one per move: up, down, left, right
+GUIDANCE_CHANNELS = OBSERVATION_CHANNELS["guided"] - OBSERVATION_CHANNELS["pogema"]
 SPLITS = ("train", "eval")
 _SPLIT_OFFSET = {"train": 0, "eval": 2**31}
 _UNREACHABLE = 10**6
@@ -132,7 +139,7 @@ class PogemaBatch:
     @property
     def observation_channels(self) -> int:
         """C: 3 (obstacles, agents, goal), plus 4 guidance channels when guided."""
-        return 3 + (GUIDANCE_CHANNELS if self._guide is not None else 0)
+        return OBSERVATION_CHANNELS["guided" if self._guide is not None else "pogema"]
 
     def set_seed(self, seed: int):
         """Restart the instance schedule from ``seed`` (episode counters back to 0)."""

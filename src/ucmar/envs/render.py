@@ -379,14 +379,15 @@ def _load_policy(path):
     (Not :func:`ucmar.checkpoint_evaluation.load_for_evaluation`: it imports the pipeline,
     which imports this module.)"""
     from ucmar.config import to_dataclass
-    from ucmar.strategies import build_policy
+    from ucmar.strategies import build_policy, observation_shape
     from ucmar.training.checkpoint import CheckpointError, load_checkpoint
 
     ckpt = load_checkpoint(path)
     if not isinstance(ckpt.get("config"), dict) or "policy" not in ckpt:
         raise CheckpointError(f"{str(path)!r} holds no experiment config and policy weights")
     cfg = to_dataclass(ckpt["config"])
-    policy = build_policy(cfg.comm, cfg.model, 2 * cfg.env.obs_radius + 1)
+    in_channels, side = observation_shape(cfg.env)
+    policy = build_policy(cfg.comm, cfg.model, side, in_channels)
     policy.load_state_dict(ckpt["policy"])
     return cfg, policy.eval()
 

@@ -7,12 +7,14 @@ needs ucmar, torchrl and tensordict to load. ``policy.pt2`` needs torch alone::
     policy = torch.export.load("policy.pt2").module()
     action, gate = policy(observation, position, active)
 
-Signature (``B`` teams, ``N`` agents, ``S = 2R + 1``; see docs/deployment.md):
+Signature (``B`` teams, ``N`` agents, ``S = 2R + 1``, ``C`` = 3 for ``env.observation=pogema``
+or 7 for ``guided``; see docs/deployment.md):
 
 =============  =======  ==============  ================================================
 input          dtype    shape           meaning
 =============  =======  ==============  ================================================
-observation    float32  (B, N, 3, S, S)  obstacles, agents, goal (POGEMA's local view)
+observation    float32  (B, N, C, S, S)  obstacles, agents, goal (POGEMA's local view),
+                                        then the 4 guidance channels if guided
 position       int64    (B, N, 2)        (row, col) of every agent, any common origin
 active         bool     (B, N)           the agent acts this step (False: padding)
 =============  =======  ==============  ================================================
@@ -105,6 +107,7 @@ def export_policy(parts, path: str | Path | None = None) -> torch.export.Exporte
         module.train(was_training)
     if path is not None:
         meta = {"format": "ucmar-policy-pt2/1", "min_agents": n, "obs_size": side,
+                "in_channels": parts.encoder.in_channels,
                 "inputs": ["observation", "position", "active"], "outputs": ["action", "gate"]}
         torch.export.save(program, str(path), extra_files={META_FILE: json.dumps(meta)})
     return program

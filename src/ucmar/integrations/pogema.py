@@ -20,6 +20,9 @@ ucmar). A hand-written loop::
 Observations must be ``observation_type="MAPF"``: ucmar's neighbour selection needs every
 agent's global position, which POGEMA gives only there (``global_xy``,
 ``global_target_xy``); other types are refused with :class:`ObservationTypeError`.
+A policy trained with ``env.observation=guided`` is refused on load: its 4 guidance
+channels are shortest-path directions on the whole static map, which POGEMA's
+observations do not carry.
 
 Two exported files load: ``policy.pt2`` (:mod:`ucmar.integrations.export`; greedy actions
 only, torch alone) and ``policy.pt`` (the pickled TorchRL actor; greedy or sampled, and
@@ -35,9 +38,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ucmar.config import OBSERVATION_CHANNELS
 from ucmar.integrations.export import EXPORT_FILE, META_FILE
 
 ON_TARGET = ("nothing", "finish")
+POGEMA_CHANNELS = OBSERVATION_CHANNELS["pogema"]  # what observations_to_arrays builds
 _MAPF_KEYS = ("obstacles", "agents", "global_xy", "global_target_xy")
 
 
@@ -89,6 +94,13 @@ class PogemaAgent:
         if on_target not in ON_TARGET:
             raise ValueError(f"on_target={on_target!r} is not valid; expected one of "
                              f"{list(ON_TARGET)}")
+        if runner.in_channels != POGEMA_CHANNELS:
+            raise ValueError(
+                f"this policy reads {runner.in_channels}-channel observations (trained with "
+                f"env.observation=guided?), PogemaAgent builds POGEMA's {POGEMA_CHANNELS} "
+                "(obstacles, agents, goal): the guidance channels need the whole static map, "
+                "which POGEMA's observations do not carry; deploy a policy trained with "
+                "env.observation=pogema")
         self._runner = runner
         self.greedy = greedy
         self.on_target = on_target
@@ -138,6 +150,8 @@ class _ProgramRunner:
         program = torch.export.load(str(path), extra_files=extra)
         meta = json.loads(extra[META_FILE]) if extra[META_FILE] else {}
         self.min_agents = int(meta.get("min_agents", 1))
+        # files exported before guided observations existed are all POGEMA's channels
+        self.in_channels = int(meta.get("in_channels", POGEMA_CHANNELS))
         self.device = torch.device(device)
         self.module = program.module().to(self.device)
 
@@ -167,6 +181,7 @@ class _ActorRunner:
         self.keys = keys
         self.device = torch.device(device)
         self.actor = torch.load(path, map_location=self.device, weights_only=False)
+        self.in_channels = _encoder_channels(self.actor)
         self.mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
         self.state: dict = {}
 
@@ -189,3 +204,14 @@ class _ActorRunner:
 
     def reset(self):
         self.state = {}
+
+
+def _encoder_channels(actor) -> int:
+    """``C`` of the observation encoder inside a pickled actor."""
+    from ucmar.modules.encoder import ObservationEncoder
+
+    for module in actor.modules():
+        if isinstance(module, ObservationEncoder):
+            return module.in_channels
+    raise ValueError("the pickled actor holds no ucmar ObservationEncoder; expected the "
+                     "policy.pt a ucmar run writes")

@@ -10,7 +10,15 @@ from torch.distributions import Categorical
 from torchrl.modules import ProbabilisticActor
 
 from ucmar import keys
-from ucmar.config import GATES, MESSENGERS, CommConfig, ModelConfig, SelectorConfig
+from ucmar.config import (
+    GATES,
+    MESSENGERS,
+    OBSERVATION_CHANNELS,
+    CommConfig,
+    EnvConfig,
+    ModelConfig,
+    SelectorConfig,
+)
 from ucmar.modules.encoder import ObservationEncoder
 from ucmar.modules.fusion import MessageFusion
 from ucmar.modules.gates import ConstantGate, IC3NetGate, RandomGate, StudentGate
@@ -101,7 +109,7 @@ def build_actor(
     encoder_kind: str = ModelConfig.encoder,
     message_dim: int = ModelConfig.message_dim,
     recurrent: str | None = ModelConfig.recurrent,
-    in_channels: int = 3,
+    in_channels: int = OBSERVATION_CHANNELS[EnvConfig.observation],
     obs_size: int = 11,
     n_actions: int = 5,
     action_spec=None,
@@ -137,7 +145,8 @@ def build_actor(
             :class:`ObservationEncoder`).
         message_dim: size of ``Msg``.
         recurrent: None, ``"gru"`` or ``"lstm"`` (:class:`RecurrentCore` over ``z_obs``).
-        in_channels, obs_size, n_actions: observation channels, side ``S``, actions.
+        in_channels, obs_size, n_actions: observation channels ``C`` (3 for
+            ``env.observation=pogema``, 7 for ``guided``), side ``S``, actions.
         action_spec: optional action spec handed to the :class:`ProbabilisticActor`.
         messenger_module: a messenger of one's own (a TensorDict module reading
             ``z_obs`` and the selector's keys, writing ``message`` ``(*B, N, message_dim)``)

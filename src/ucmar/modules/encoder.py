@@ -39,7 +39,8 @@ class ObservationEncoder(TensorDictModuleBase):
         out: ``z_obs`` float ``(*B, N, d)``.
 
     Args:
-        in_channels: ``C`` (3 for POGEMA: obstacles, agents, goal).
+        in_channels: ``C`` (3 for POGEMA: obstacles, agents, goal; 7 with the 4 guidance
+            channels of ``env.observation=guided``).
         obs_size: ``S = 2R + 1``.
         d: output size.
         channels: conv channels ``c``.

@@ -10,13 +10,16 @@ which puts it in the actor in place of the named one::
     from ucmar.strategies import register_strategy, build_from_config
 
     @register_strategy("mine")
-    def build_mine(comm, model, obs_size):
-        return build_from_config(comm, model, obs_size,
+    def build_mine(comm, model, obs_size, in_channels):
+        return build_from_config(comm, model, obs_size, in_channels,
                                  messenger=MyMessenger(model.hidden, model.message_dim))
 
 and ships ``conf/comm/mine.yaml`` with ``name: mine``. ``MyMessenger`` is a TensorDict
 module reading ``z_obs`` (and the neighbour selector's keys) and writing ``message``
-``(*B, N, message_dim)``; ``gate=`` takes a gate module the same way.
+``(*B, N, message_dim)``; ``gate=`` takes a gate module the same way. ``obs_size`` and
+``in_channels`` are the side ``S`` and channels ``C`` of the env's ``(C, S, S)`` view
+(``env.core.observation_side`` / ``observation_channels``; from a config,
+:func:`observation_shape`).
 """
 
 from __future__ import annotations
@@ -26,18 +29,26 @@ from typing import Any
 
 from tensordict.nn import TensorDictModuleBase
 
-from ucmar.config import CommConfig, ConfigError, ModelConfig, comm_preset
+from ucmar.config import (
+    OBSERVATION_CHANNELS,
+    CommConfig,
+    ConfigError,
+    EnvConfig,
+    ModelConfig,
+    comm_preset,
+)
 from ucmar.losses.teacher import TeacherGateLoss
 from ucmar.modules.actor import ActorParts, build_actor
 from ucmar.modules.critic import ResidualQuantileCritic
 from ucmar.modules.policy import Policy
 
-StrategyBuilder = Callable[[CommConfig, ModelConfig, int], Policy]
+StrategyBuilder = Callable[[CommConfig, ModelConfig, int, int], Policy]
+_PAPER_CHANNELS = OBSERVATION_CHANNELS[EnvConfig.observation]  # the default env's C
 STRATEGIES: dict[str, StrategyBuilder] = {}
 
 
 def register_strategy(name: str) -> Callable[[StrategyBuilder], StrategyBuilder]:
-    """Register ``builder(comm, model, obs_size) -> Policy`` under ``name``."""
+    """Register ``builder(comm, model, obs_size, in_channels) -> Policy`` under ``name``."""
 
     def decorate(builder: StrategyBuilder) -> StrategyBuilder:
         if name in STRATEGIES:
@@ -48,7 +59,14 @@ def register_strategy(name: str) -> Callable[[StrategyBuilder], StrategyBuilder]
     return decorate
 
 
-def actor_kwargs(comm: CommConfig, model: ModelConfig, obs_size: int = 11) -> dict[str, Any]:
+def observation_shape(env: EnvConfig) -> tuple[int, int]:
+    """``(in_channels, obs_size)``: the channels ``C`` and side ``S`` of the ``(C, S, S)``
+    view the env of config ``env`` gives (``env.observation``, ``2 * obs_radius + 1``)."""
+    return OBSERVATION_CHANNELS[env.observation], 2 * env.obs_radius + 1
+
+
+def actor_kwargs(comm: CommConfig, model: ModelConfig, obs_size: int = 11,
+                 in_channels: int = _PAPER_CHANNELS) -> dict[str, Any]:
     """The :func:`~ucmar.modules.actor.build_actor` arguments a config asks for."""
     sel = comm.selector
     return dict(messenger=comm.messenger, gate=comm.gate, gate_value=comm.gate_value,
@@ -58,7 +76,7 @@ def actor_kwargs(comm: CommConfig, model: ModelConfig, obs_size: int = 11) -> di
                 top_k=sel.top_k, distance=sel.distance, d=model.hidden,
                 conv_channels=model.conv_channels, encoder_kind=model.encoder,
                 message_dim=model.message_dim,
-                recurrent=model.recurrent, obs_size=obs_size)
+                recurrent=model.recurrent, obs_size=obs_size, in_channels=in_channels)
 
 
 def build_strategy(name: str, **overrides: Any) -> ActorParts:
@@ -68,12 +86,14 @@ def build_strategy(name: str, **overrides: Any) -> ActorParts:
     return build_actor(**{**actor_kwargs(comm_preset(name), ModelConfig()), **overrides})
 
 
-def build_from_config(comm: CommConfig, model: ModelConfig, obs_size: int, *,
+def build_from_config(comm: CommConfig, model: ModelConfig, obs_size: int,
+                      in_channels: int = _PAPER_CHANNELS, *,
                       messenger: TensorDictModuleBase | None = None,
                       gate: TensorDictModuleBase | None = None) -> Policy:
     """The generic builder: every option comes from the config; ``messenger`` and ``gate``
     (modules) replace the ones the config names (see the module docstring)."""
-    parts = build_actor(**actor_kwargs(comm, model, obs_size), messenger_module=messenger,
+    parts = build_actor(**actor_kwargs(comm, model, obs_size, in_channels),
+                        messenger_module=messenger,
                         gate_module=gate)
     critic = ResidualQuantileCritic(model.hidden, n_quantiles=model.quantiles,
                                     hidden=2 * model.hidden,
@@ -92,14 +112,16 @@ for _name in ("none", "always", "random", "nearest", "ic3net", "tarmac", "ucmar"
     register_strategy(_name)(build_from_config)
 
 
-def build_policy(comm: CommConfig, model: ModelConfig, obs_size: int) -> Policy:
-    """Build the policy of strategy ``comm.name`` (see :data:`STRATEGIES`); an unknown
-    name raises :class:`~ucmar.config.ConfigError` naming the registered ones."""
+def build_policy(comm: CommConfig, model: ModelConfig, obs_size: int,
+                 in_channels: int = _PAPER_CHANNELS) -> Policy:
+    """Build the policy of strategy ``comm.name`` (see :data:`STRATEGIES`) for ``(C, S, S)``
+    observations, ``C = in_channels`` and ``S = obs_size``; an unknown name raises
+    :class:`~ucmar.config.ConfigError` naming the registered ones."""
     if comm.name not in STRATEGIES:
         raise ConfigError(f"comm.name={comm.name!r} is not a registered strategy; expected "
                           f"one of {sorted(STRATEGIES)}")
-    return STRATEGIES[comm.name](comm, model, obs_size)
+    return STRATEGIES[comm.name](comm, model, obs_size, in_channels)
 
 
 __all__ = ["STRATEGIES", "StrategyBuilder", "actor_kwargs", "build_from_config", "build_policy",
-           "build_strategy", "register_strategy"]
+           "build_strategy", "observation_shape", "register_strategy"]

@@ -75,7 +75,8 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
     # --- environment, policy, loss, optimiser: all built before any work starts
     base_env = make_env_from_config(cfg.env, num_envs=algo.num_envs, seed=cfg.seed,
                                     split="train")
-    policy = build_policy(cfg.comm, cfg.model, base_env.core.observation_side).to(cfg.device)
+    policy = build_policy(cfg.comm, cfg.model, base_env.core.observation_side,
+                          base_env.core.observation_channels).to(cfg.device)
     policy.parts.encoder.set_compute(algo.precision, algo.compile)
     env = with_policy_transforms(base_env, policy.parts.core)
     loss_fn = UcmarLoss(policy, clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
