@@ -8,9 +8,9 @@ import sys
 import pytest
 
 from ucmar import evaluate
+from ucmar import render_command as render
 from ucmar.analysis import cost_utility, generalization, prior_methods, strategies, uncertainty
 from ucmar.cli import command
-from ucmar.envs import render
 
 ANALYSES = [cost_utility, generalization, prior_methods, strategies, uncertainty]
 

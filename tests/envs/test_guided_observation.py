@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 import torch
 from helpers import tiny_config
+from PIL import Image
 from test_env import RIGHT, scripted
 
-from ucmar import keys
+from ucmar import keys, render_command
 from ucmar.checkpoint_evaluation import IncompatibleCheckpointError, load_for_evaluation
 from ucmar.config import (
     CommConfig,
@@ -119,3 +120,8 @@ def test_one_training_iteration_on_the_guided_env_and_its_checkpoint_interface(t
                              r".*\(7, 11, 11\).*\(3, 11, 11\)"):
         load_for_evaluation(checkpoint, replace(trained.env, observation="pogema"),
                             episodes=2, num_envs=1)
+    # the render command animates it on a guided env of the checkpoint's rules
+    gif = tmp_path / "guided.gif"
+    render_command.main(["random", "--agents", "3", "--size", "8", "density=0.2",
+                         "--checkpoint", str(checkpoint), "--frames", "3", "--out", str(gif)])
+    assert Image.open(gif).n_frames == 3

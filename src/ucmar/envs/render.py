@@ -298,9 +298,10 @@ def animate_episode(trace: EpisodeTrace, path: str | os.PathLike, *, fps: int = 
 
 def animate_policy(policy, env, path: str | os.PathLike, *, greedy: bool = True, seed: int = 0,
                    max_frames: int = MAX_FRAMES, title: str | None = None) -> int:
-    """One episode of ``policy`` (a :class:`~ucmar.strategies.Policy`) on ``env`` (one
+    """One episode of ``policy`` (a :class:`~ucmar.modules.Policy`) on ``env`` (one
     instance, ``batch_size=1``), in execution mode (hard gate), written as a GIF by
-    :func:`animate_episode`; returns the number of frames."""
+    :func:`animate_episode`; returns the number of frames. The command line that draws a
+    map or animates a checkpoint is :mod:`ucmar.render_command`."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from ucmar.envs.factory import with_policy_transforms
@@ -314,85 +315,10 @@ def animate_policy(policy, env, path: str | os.PathLike, *, greedy: bool = True,
     return animate_episode(trace, path, title=title)
 
 
-def main(argv=None) -> None:
-    """``python -m ucmar.envs.render FAMILY [--agents N] [--seed S] [--out PNG] [k=v ...]``:
-    draw one instance of a map family (options as ``key=value``, e.g. ``density=0.2``);
-    with ``--checkpoint C`` animate checkpoint C's actor on that instance (a GIF, see
-    "Animated episodes" in the module docstring)."""
-    import yaml
-
-    from ucmar.cli import ArgumentParser
-    from ucmar.envs.maps import generate
-
-    parser = ArgumentParser(description=main.__doc__.splitlines()[0])
-    parser.add_argument("family")
-    parser.add_argument("--agents", type=int, default=8)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--size", type=int, default=None)
-    parser.add_argument("--out", default=None, help="default: <family>.png (.gif with --checkpoint)")
-    parser.add_argument("--checkpoint", default=None,
-                        help="animate this checkpoint's actor on the instance")
-    parser.add_argument("--frames", type=int, default=None, help="at most this many frames")
-    parser.add_argument("--sample", action="store_true", help="sampled, not greedy, actions")
-    parser.add_argument("options", nargs="*", help="generator options as key=value")
-    args = parser.parse_intermixed_args(argv)
-    options = {}
-    for option in args.options:
-        key, sep, text = option.partition("=")
-        if not sep or not key:
-            raise ValueError(f"option {option!r} is not valid; expected key=value "
-                             "(e.g. density=0.2)")
-        try:
-            options[key] = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ValueError(f"option {option!r}: the value does not parse ({exc})") from exc
-    inst = generate(args.family, args.agents, seed=args.seed, size=args.size, **options)
-    if args.checkpoint is not None:
-        out = args.out or f"{args.family}.gif"
-        frames = _animate_checkpoint(args, inst, options, out)
-        print(f"{out} ({frames} frames)")
-        return
-    out = args.out or f"{args.family}.png"
-    render_map_instance(inst, out, title=f"{inst.name} ({inst.height}x{inst.width})")
-    print(out)
-
-
-def _animate_checkpoint(args, inst, options, out) -> int:
-    """The GIF of ``--checkpoint``'s actor on ``inst`` under the checkpoint's env rules."""
-    from ucmar.envs.pogema import PogemaEnv
-
-    trained, policy = _load_policy(args.checkpoint)
-    e = trained.env
-    env = PogemaEnv(args.family, inst.num_agents, size=args.size, seed=args.seed,
-                    max_steps=e.max_steps, on_target=e.on_target,
-                    collision_system=e.collision_system, obs_radius=e.obs_radius,
-                    batch_size=1, split="eval", **options)
-    env.core.fix_instances([inst])
-    frames = min(args.frames or MAX_FRAMES, e.max_steps + 1)
-    return animate_policy(policy, env, out, greedy=not args.sample, seed=args.seed,
-                          max_frames=frames, title=f"{trained.comm.name} on {inst.name}")
-
-
-def _load_policy(path):
-    """``(config, policy)`` of a training checkpoint (weights loaded, eval mode).
-
-    (Not :func:`ucmar.checkpoint_evaluation.load_for_evaluation`: it imports the pipeline,
-    which imports this module.)"""
-    from ucmar.config import to_dataclass
-    from ucmar.strategies import build_policy, observation_shape
-    from ucmar.training.checkpoint import CheckpointError, load_checkpoint
-
-    ckpt = load_checkpoint(path)
-    if not isinstance(ckpt.get("config"), dict) or "policy" not in ckpt:
-        raise CheckpointError(f"{str(path)!r} holds no experiment config and policy weights")
-    cfg = to_dataclass(ckpt["config"])
-    in_channels, side = observation_shape(cfg.env)
-    policy = build_policy(cfg.comm, cfg.model, side, in_channels)
-    policy.load_state_dict(ckpt["policy"])
-    return cfg, policy.eval()
-
-
 if __name__ == "__main__":
-    from ucmar.cli import command
+    # ``python -m ucmar.envs.render`` is the command of :mod:`ucmar.render_command` (which
+    # loads checkpoints, a higher layer); run as a program, not imported, so this module
+    # holds no import of a layer above it (docs/architecture.md, Layering)
+    import runpy
 
-    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument
+    runpy.run_module("ucmar.render_command", run_name="__main__", alter_sys=True)
