@@ -58,7 +58,7 @@ def test_cost_utility_means_intervals_and_both_costs(cost_runs, make_run, tmp_pa
         np.mean(msgs["always"]))
     assert float(rows["random@0.75", "gate_rate"]["mean"]) == 0.75
     # tarmac's zero messages are not a measurement: left out, with a note
-    assert rows["tarmac", "messages_per_agent_step"]["mean"] == ""
+    assert rows["tarmac", "messages_per_agent_step"]["mean"] == "nan"  # run_files: NaN is nan
     assert float(rows["tarmac", "gate_rate"]["mean"]) == 1.0
     md = (out / "cost_utility.md").read_text()
     assert "tarmac: messages_per_agent_step is not measured" in md

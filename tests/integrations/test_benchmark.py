@@ -15,12 +15,15 @@ from tensordict.nn import TensorDictModuleBase
 
 from ucmar import keys
 from ucmar.integrations.benchmark import (
+    BENCHMARK_CSV,
+    BENCHMARK_SUMMARY,
     BenchmarkFileError,
     PolicyToRun,
     load_benchmark,
     make_instance,
     pogema_metrics,
     run_benchmark,
+    write_outputs,
 )
 
 MAPS = {
@@ -190,3 +193,22 @@ def test_cli_refuses_an_obs_radius_the_checkpoint_does_not_read(tiny_run, tmp_pa
         capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "obs_radius=5" in proc.stderr
     assert not (tmp_path / "never").exists()
+
+
+def test_outputs_follow_the_run_files_nan_policy(tmp_path):
+    # one instance whose makespan is undefined (NaN): CSV cell "nan", JSON null
+    nan = float("nan")
+    row = {"policy": "ucmar", "map_name": "m", "num_agents": 2, "seed": 0,
+           "ISR": 0.5, "CSR": 0.0, "SoC": 12.0, "makespan": nan}
+    summary = {"ucmar": {2: {"instances": 1, "ISR": (0.5, 0.5, 0.5), "CSR": (0.0, 0.0, 0.0),
+                             "SoC": (12.0, 12.0, 12.0), "makespan": (nan, nan, nan)}}}
+    write_outputs(tmp_path, [row], summary, {"checkpoint": "c.pt"})
+    with open(tmp_path / BENCHMARK_CSV) as fh:
+        (read,) = list(csv.DictReader(fh))
+    assert read["makespan"] == "nan" and read["ISR"] == "0.5" and read["num_agents"] == "2"
+    text = (tmp_path / BENCHMARK_SUMMARY).read_text()
+    assert "NaN" not in text  # strict JSON
+    loaded = json.loads(text)
+    assert loaded["summary"]["ucmar"]["2"]["makespan"] == [None, None, None]
+    assert loaded["summary"]["ucmar"]["2"]["SoC"] == [12.0, 12.0, 12.0]
+    assert not list(tmp_path.glob("*.tmp"))  # written atomically, no temporaries left

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import csv
-import math
 import shlex
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from ucmar import run_files
 from ucmar.analysis.aggregate import Agg, finite
 from ucmar.metrics import METRICS
 
@@ -34,14 +33,12 @@ def md_table(headers: Sequence[str], rows: Iterable[Sequence]) -> str:
 
 
 def write_csv(path: Path, rows: list[dict]) -> Path:
+    """``rows`` to ``path`` with :func:`ucmar.run_files.write_csv` (atomic; a NaN is
+    ``nan``, a missing key an empty cell), its folder created; no rows: one column
+    ``empty``."""
     path.parent.mkdir(parents=True, exist_ok=True)
     columns = list(dict.fromkeys(k for r in rows for k in r)) or ["empty"]
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=columns, restval="")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v)
-                        for k, v in r.items()})
+    run_files.write_csv(path, rows, columns)
     return path
 
 
@@ -62,7 +59,7 @@ def write_markdown(path: Path, title: str, sections: Sequence[str], notes: Seque
     parts += [s.rstrip() + "\n" for s in sections]
     if notes:
         parts += ["## Notes", ""] + [f"- {n}" for n in dict.fromkeys(notes)] + [""]
-    path.write_text("\n".join(parts))
+    run_files.write_text(path, "\n".join(parts))
     return path
 
 

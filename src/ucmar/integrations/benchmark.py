@@ -36,8 +36,6 @@ SoC/makespan use first arrivals (POGEMA reports none there).
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import sys
 from dataclasses import asdict, dataclass, field, replace
@@ -47,6 +45,7 @@ import numpy as np
 import torch
 import yaml
 
+from ucmar import run_files
 from ucmar.config import EnvConfig
 from ucmar.envs.maps import MapInstance, load_maps
 from ucmar.metrics import mean_and_interval
@@ -397,15 +396,11 @@ def write_outputs(out: Path, rows: list[dict], summary: dict, meta: dict) -> Non
     out.mkdir(parents=True, exist_ok=True)
     columns = ["policy", "map_name", "num_agents", "seed", *POGEMA_METRICS,
                *[c for c in PAPER_COLUMNS.values() if any(c in r for r in rows)]]
-    with open(out / BENCHMARK_CSV, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=columns, restval="")
-        writer.writeheader()
-        writer.writerows(rows)
-    (out / BENCHMARK_TABLE).write_text(summary_table(summary) + "\n")
-    strict = json.loads(json.dumps({**meta, "summary": {p: {str(n): s for n, s in v.items()}
-                                                        for p, v in summary.items()}},
-                                   default=str).replace("NaN", "null"))
-    (out / BENCHMARK_SUMMARY).write_text(json.dumps(strict, indent=2))
+    run_files.write_csv(out / BENCHMARK_CSV, rows, columns)  # atomic, as every writer here
+    run_files.write_text(out / BENCHMARK_TABLE, summary_table(summary) + "\n")
+    run_files.write_json(out / BENCHMARK_SUMMARY,  # strict: NaN as null
+                         {**meta, "summary": {p: {str(n): s for n, s in v.items()}
+                                              for p, v in summary.items()}})
 
 
 def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
