@@ -23,7 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ucmar import run_files
 from ucmar.cli import pop_debug
-from ucmar.errors import EXIT_BAD_INPUT, EXIT_BUG
+from ucmar.errors import EXIT_BAD_INPUT, EXIT_BUG, EXIT_IO
 
 
 class _State:
@@ -34,13 +34,31 @@ class _State:
 
 
 class NewFolderRecorder(Callback):
-    """Records the folders of ``hydra.run.dir`` that do not exist before Hydra makes them."""
+    """Records the folders of ``hydra.run.dir`` that do not exist before Hydra makes them,
+    then makes them: a folder that cannot be made ends the command with one line and the
+    I/O code 4 (Hydra would print its traceback and exit 1)."""
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        _State.new_folders = _missing_folders(Path(str(config.hydra.run.dir)))
+        _make_run_folder("hydra.run.dir", Path(str(config.hydra.run.dir)))
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        _State.new_folders = _missing_folders(Path(str(config.hydra.sweep.dir)))
+        _make_run_folder("hydra.sweep.dir", Path(str(config.hydra.sweep.dir)))
+
+
+def _make_run_folder(key: str, path: Path) -> None:
+    """Note the missing folders of ``path`` and make them; on ``OSError`` remove what was
+    made, print ``error: <key>=<path> cannot be created: <reason>`` and exit 4 (with
+    ``debug=true``: the error itself, with Hydra's traceback)."""
+    _State.new_folders = _missing_folders(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        for folder in _State.new_folders:
+            _remove_empty(folder)
+        if _State.debug:
+            raise
+        print(f"error: {key}={path} cannot be created: {exc.strerror or exc}", file=sys.stderr)
+        raise SystemExit(EXIT_IO) from None
 
 
 def _missing_folders(path: Path) -> list[Path]:

@@ -97,3 +97,15 @@ def test_a_resume_removes_the_stale_temporaries_of_a_killed_run(tiny, monkeypatc
     assert not any(os.path.exists(p) for p in stale)
     assert os.path.exists(keep)
     assert load_checkpoint(f"{run_dir}/checkpoint.pt")["iteration"] == 4
+
+
+@pytest.mark.parametrize("key", ["hydra.run.dir", "hydra.sweep.dir"])
+def test_a_run_folder_that_cannot_be_made_exits_4_in_one_line(key, invoke, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    target = blocker / "run"  # below a regular file: mkdir fails with ENOTDIR
+    args = [*TINY, f"{key}={target}"] + (["-m"] if key == "hydra.sweep.dir" else [])
+    result = invoke(run.command, args, tmp_path)
+    assert result.code == 4, result.lines
+    assert result.lines == [f"error: {key}={target} cannot be created: Not a directory"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
