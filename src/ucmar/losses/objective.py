@@ -92,7 +92,7 @@ class UcmarLoss(ClipPPOLoss):
     ``gate_target``), each a mean over the active agent-steps.
 
     Args:
-        policy: a :class:`ucmar.strategies.Policy` (``actor``, ``critic``, ``value``,
+        policy: a :class:`ucmar.modules.Policy` (``actor``, ``critic``, ``value``,
             ``teacher``).
         clip_epsilon: PPO clip range.
         beta_v, beta_g, beta_c, beta_e: the weights of Eq. 36.

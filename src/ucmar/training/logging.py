@@ -7,7 +7,7 @@ import csv
 import os
 from pathlib import Path
 
-from ucmar.config import ConfigError, LoggerConfig
+from ucmar.config import LOGGER_BACKENDS, ConfigError, LoggerConfig
 from ucmar.run_files import METRICS_CSV, is_finite, write_csv
 
 
@@ -17,9 +17,10 @@ def check_backend(cfg: LoggerConfig) -> None:
         try:
             import tensorboard  # noqa: F401
         except ImportError as exc:
+            others = ", ".join(b for b in LOGGER_BACKENDS if b != "tensorboard")
             raise ConfigError("logger.backend='tensorboard' needs the tensorboard package "
-                              "(pip install tensorboard); valid choices without it: "
-                              "csv, wandb, none") from exc
+                              f"(pip install tensorboard); valid choices without it: "
+                              f"{others}") from exc
 
 
 class RunLogger:
