@@ -65,7 +65,8 @@ def loss_on_both(device: str) -> bool:
     cfg = small_config("unused", "cpu")
     torch.manual_seed(0)
     base_env = make_env_from_config(cfg.env, num_envs=cfg.algo.num_envs, seed=0, split="train")
-    policy = build_policy(cfg.comm, cfg.model, base_env.core.observation_side)
+    policy = build_policy(cfg.comm, cfg.model, base_env.core.observation_side,
+                          base_env.core.observation_channels)
     env = with_policy_transforms(base_env, policy.parts.core)
     collector = Collector(env, policy.actor, frames_per_batch=256, total_frames=256,
                           reset_at_each_iter=True, exploration_type=ExplorationType.RANDOM,

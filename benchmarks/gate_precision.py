@@ -39,7 +39,8 @@ def main() -> None:
     torch.set_num_threads(1)
     cfg = to_dataclass(yaml.safe_load((args.run_dir / "config.yaml").read_text()))
     env = make_env_from_config(cfg.env, num_envs=args.envs, seed=cfg.eval.seed, split="eval")
-    policy = build_policy(cfg.comm, cfg.model, env.core.observation_side)
+    policy = build_policy(cfg.comm, cfg.model, env.core.observation_side,
+                          env.core.observation_channels)
     policy.load_state_dict(load_checkpoint(args.run_dir / "checkpoint.pt")["policy"])
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         batch = env.rollout(args.steps, policy.actor, break_when_any_done=False)

@@ -46,7 +46,8 @@ def measure(gate_mode: str, message_init: str, seed: int, envs: int, steps: int)
     cfg = ExperimentConfig()
     comm = replace(cfg.comm, gate_mode=gate_mode, message_init=message_init)
     env = make_env_from_config(cfg.env, num_envs=envs, seed=seed, split="train")
-    policy = build_policy(comm, cfg.model, env.core.observation_side)
+    policy = build_policy(comm, cfg.model, env.core.observation_side,
+                          env.core.observation_channels)
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         batch = env.rollout(steps, policy.actor, break_when_any_done=False)
     stats = message_statistics(batch, policy.parts.head.logits, policy.parts.fusion.fuse,

@@ -30,7 +30,8 @@ def main() -> None:
     torch.manual_seed(0)
     cfg = ExperimentConfig()
     env = make_env_from_config(cfg.env, num_envs=cfg.algo.num_envs, seed=0, split="train")
-    policy = build_policy(cfg.comm, cfg.model, env.core.observation_side)
+    policy = build_policy(cfg.comm, cfg.model, env.core.observation_side,
+                          env.core.observation_channels)
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         rollout = env.rollout(cfg.algo.rollout_steps, policy.actor, break_when_any_done=False)
     times = []

@@ -4,7 +4,7 @@
         [out=<run_dir>/failures] [horizons=64,128,256] [references=true] [num_envs=16]
         [seed=<the checkpoint's eval.seed>] [num_threads=1]
 
-The checkpoint is loaded and checked by :func:`ucmar.evaluate.load_for_evaluation` and runs
+The checkpoint is loaded and checked by :func:`ucmar.checkpoint_evaluation.load_for_evaluation` and runs
 decentralised as there (actor only, hard student gate), on the ``eval`` split's instances
 of its own env, round ``r`` seeded ``seed * 1_000_003 + r`` like
 :func:`ucmar.evaluation.evaluate_policy`. Each episode is played once, up to the *probe
