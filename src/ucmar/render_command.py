@@ -28,7 +28,8 @@ def main(argv=None) -> None:
     draw one instance of a map family (options as ``key=value``, e.g. ``density=0.2``);
     with ``--checkpoint C`` animate checkpoint C's actor on that instance (a GIF, see
     "Animated episodes" in the module docstring)."""
-    parser = ArgumentParser(description=main.__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="python -m ucmar.envs.render",
+                            description=main.__doc__.splitlines()[0])
     parser.add_argument("family")
     parser.add_argument("--agents", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)

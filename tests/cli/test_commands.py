@@ -91,3 +91,9 @@ def test_the_render_command_as_a_process(tmp_path):
     out = module_main("ucmar.envs.render", "random", "density=1.5", cwd=tmp_path)
     assert out.returncode == 2 and out.stderr.count("\n") == 1
     assert out.stderr.startswith("error: density=1.5 is not valid")
+
+
+def test_the_render_command_names_itself_as_users_type_it(tmp_path):
+    out = module_main("ucmar.envs.render", "--agents", "2", cwd=tmp_path)  # no family
+    assert out.returncode == 2
+    assert out.stderr.startswith("python -m ucmar.envs.render: error: ")
