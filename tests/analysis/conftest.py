@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import csv
-import json
-import math
 from pathlib import Path
 
 import pytest
 import yaml
+
+from ucmar import run_files
 
 EVAL_COLUMNS = ("success_rate", "episode_success", "sum_of_costs", "makespan", "collisions",
                 "obstacle_bumps", "episode_length", "gate_rate", "messages_per_agent_step")
@@ -20,13 +19,8 @@ ENV = {"family": "random", "num_agents": 8, "size": 12, "max_steps": 64,
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
-    columns = list(dict.fromkeys(k for r in rows for k in r))
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=columns, restval="")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else v)
-                        for k, v in r.items()})
+    """As a run writes its CSV files (ucmar.run_files: a NaN is ``nan``)."""
+    run_files.write_csv(path, rows)
 
 
 def write_run(root: Path, strategy: str, family: str, seed: int, episodes: dict,
@@ -54,9 +48,9 @@ def write_run(root: Path, strategy: str, family: str, seed: int, episodes: dict,
             rows.append({"policy": policy, "episode": j, **{k: v[j] for k, v in eps.items()}})
     _write_csv(d / "eval_episodes.csv", rows)
     mean = {k: [sum(v) / len(v)] * 3 for k, v in episodes.items()}
-    (d / "results.json").write_text(json.dumps({
+    run_files.write_json(d / "results.json", {  # strict, as a run writes it: NaN as null
         "strategy": strategy, "env": env, "seed": seed, "eval_episodes": len(rows),
-        "eval_seed": 0, "train_last": {}, "eval": mean, "references": {}}))
+        "eval_seed": 0, "train_last": {}, "eval": mean, "references": {}})
     if training is not None:
         _write_csv(d / "metrics.csv", training)
     return d
