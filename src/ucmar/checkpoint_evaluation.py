@@ -9,7 +9,8 @@ are fixed by ``eval.seed`` alone, so every checkpoint meets the same instances.
 What may differ from training, and what may not
 -----------------------------------------------
 The *interface* of the network is what it reads and writes: the observation tensor
-``(3, 2R+1, 2R+1)`` per agent (``R = env.obs_radius``) and 5 actions. A checkpoint is
+``(C, 2R+1, 2R+1)`` per agent (``R = env.obs_radius``; ``C`` = 3, or 7 with
+``env.observation=guided``) and 5 actions (:data:`INTERFACE_KEYS`). A checkpoint is
 refused, before any work, when the requested env's interface differs from the one the
 network was built for (:class:`IncompatibleCheckpointError`, naming the key and both
 values). Everything else is a property of the instances, not of the network, and may

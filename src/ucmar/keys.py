@@ -20,7 +20,8 @@ def agents(name: str) -> tuple[str, str]:
 
 
 # --- written by the environment (ucmar.envs) ----------------------------------------------
-OBSERVATION = agents("observation")  # float32 (*B, N, 3, S, S): obstacles, agents, goal
+# float32 (*B, N, C, S, S): obstacles, agents, goal; C = 3, or 7 with the 4 guidance channels
+OBSERVATION = agents("observation")
 POSITION = agents("position")  # int64 (*B, N, 2): (row, col) in map coordinates
 GOAL = agents("goal")  # int64 (*B, N, 2)
 ACTIVE = agents("active")  # bool (*B, N): the agent is on the map and acts this step

@@ -3,7 +3,8 @@
 # env: null = the checkpoint's own env; env=<preset> takes a preset of conf/env (random,
 # mazes, warehouse; `file` for maps.yaml files: env.map_options.path=... map_name=...),
 # which may then be edited (env.size=16, env.map_options.density=0.3, ...). Only
-# env.obs_radius must match the checkpoint (the network's input is (3, 2R+1, 2R+1)).
+# env.obs_radius and env.observation must match the checkpoint (the network's input is
+# (C, 2R+1, 2R+1), C = 3 or 7 with env.observation=guided).
 defaults:
   - base_evaluate
   - env: null

@@ -21,7 +21,7 @@ from ucmar.envs.pogema import PogemaBatch
 class PogemaParallelEnv(ParallelEnv):
     """A single POGEMA instance behind the PettingZoo parallel API.
 
-    Observations are float32 ``(3, 2R+1, 2R+1)``; actions ``Discrete(5)``. Arguments are
+    Observations are float32 ``(C, 2R+1, 2R+1)`` (``C`` = 3, 7 with ``observation="guided"``); actions ``Discrete(5)``. Arguments are
     those of :class:`ucmar.envs.PogemaEnv` (without ``batch_size``).
     """
 

@@ -288,7 +288,8 @@ class PogemaBatch:
 
     # ------------------------------------------------------------------ views
     def observation(self) -> np.ndarray:
-        """(B, N, 3, S, S) float32, identical to POGEMA's ``_get_agents_obs``."""
+        """(B, N, C, S, S) float32: channels 0-2 identical to POGEMA's ``_get_agents_obs``,
+        then the 4 guidance channels when guided (C = 7)."""
         r, s = self.obs_radius, self.observation_side
         b = np.arange(self.num_envs)[:, None]
         x, y = self._pos[..., 0] - r, self._pos[..., 1] - r  # window corners, padded grid
@@ -339,7 +340,7 @@ class PogemaEnv(EnvBase):
         on_target: ``"finish"`` (an agent leaves the map on its goal) or ``"nothing"``
             (agents stay; the episode terminates when all stand on their goals).
         collision_system: POGEMA's ``"priority"``, ``"block_both"`` or ``"soft"``.
-        obs_radius: R; observations are ``(3, 2R+1, 2R+1)``.
+        obs_radius: R; observations are ``(C, 2R+1, 2R+1)``, ``C`` = 3 (7 when guided).
         batch_size: ``None`` for one instance, ``B`` for B independent instances, each
             reset on its own when its episode ends.
         reward: a :class:`RewardConfig` or a dict of its fields.
