@@ -50,11 +50,18 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ucmar import keys
-from ucmar.config import COLLISION_SYSTEMS, OBSERVATIONS, ON_TARGET, RewardConfig
+from ucmar.config import (
+    COLLISION_SYSTEMS,
+    OBSERVATION_CHANNELS,
+    OBSERVATIONS,
+    ON_TARGET,
+    RewardConfig,
+)
 from ucmar.envs.maps import MAP_FAMILIES, MapInstance, bfs_distances, generate
 
 MOVES = np.array(GridConfig().MOVES, dtype=np.int64)  # (5, 2): wait, up, down, left, right
-GUIDANCE_CHANNELS = 4  # one per move: up, down, left, right
+# one per move: up, down, left, right
+GUIDANCE_CHANNELS = OBSERVATION_CHANNELS["guided"] - OBSERVATION_CHANNELS["pogema"]
 SPLITS = ("train", "eval")
 _SPLIT_OFFSET = {"train": 0, "eval": 2**31}
 _UNREACHABLE = 10**6
@@ -132,7 +139,7 @@ class PogemaBatch:
     @property
     def observation_channels(self) -> int:
         """C: 3 (obstacles, agents, goal), plus 4 guidance channels when guided."""
-        return 3 + (GUIDANCE_CHANNELS if self._guide is not None else 0)
+        return OBSERVATION_CHANNELS["guided" if self._guide is not None else "pogema"]
 
     def set_seed(self, seed: int):
         """Restart the instance schedule from ``seed`` (episode counters back to 0)."""
@@ -281,7 +288,8 @@ class PogemaBatch:
 
     # ------------------------------------------------------------------ views
     def observation(self) -> np.ndarray:
-        """(B, N, 3, S, S) float32, identical to POGEMA's ``_get_agents_obs``."""
+        """(B, N, C, S, S) float32: channels 0-2 identical to POGEMA's ``_get_agents_obs``,
+        then the 4 guidance channels when guided (C = 7)."""
         r, s = self.obs_radius, self.observation_side
         b = np.arange(self.num_envs)[:, None]
         x, y = self._pos[..., 0] - r, self._pos[..., 1] - r  # window corners, padded grid
@@ -332,7 +340,7 @@ class PogemaEnv(EnvBase):
         on_target: ``"finish"`` (an agent leaves the map on its goal) or ``"nothing"``
             (agents stay; the episode terminates when all stand on their goals).
         collision_system: POGEMA's ``"priority"``, ``"block_both"`` or ``"soft"``.
-        obs_radius: R; observations are ``(3, 2R+1, 2R+1)``.
+        obs_radius: R; observations are ``(C, 2R+1, 2R+1)``, ``C`` = 3 (7 when guided).
         batch_size: ``None`` for one instance, ``B`` for B independent instances, each
             reset on its own when its episode ends.
         reward: a :class:`RewardConfig` or a dict of its fields.
