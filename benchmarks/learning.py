@@ -7,7 +7,10 @@ pipeline (``ucmar.pipeline.run_experiment``), and evaluates each on held-out ins
 Prints per-seed results, the mean over seeds with a 95% interval, and the wall time.
 
     python benchmarks/learning.py [--frames 100000] [--seeds 0 1 2] [--episodes 64] \
-        [--strategies none ucmar] [--out runs/learning]
+        [--strategies none ucmar] [--out runs/learning] [--set algo.kappa=1.0 ...]
+
+``--set`` changes any config key of every run (dotted path, YAML value), for side-by-side
+checks of one option against the defaults.
 """
 
 from __future__ import annotations
@@ -17,8 +20,17 @@ import time
 from pathlib import Path
 
 import torch
+import yaml
 
-from ucmar.config import AlgoConfig, EvalConfig, ExperimentConfig, LoggerConfig, comm_preset
+from ucmar.config import (
+    AlgoConfig,
+    EvalConfig,
+    ExperimentConfig,
+    LoggerConfig,
+    as_dict,
+    comm_preset,
+    to_dataclass,
+)
 from ucmar.metrics import mean_and_interval
 from ucmar.pipeline import run_experiment
 
@@ -31,6 +43,8 @@ def main():
     parser.add_argument("--strategies", nargs="+", default=["none", "ucmar"])
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     parser.add_argument("--out", default="runs/learning")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="config overrides applied to every run, e.g. algo.kappa=1.0")
     args = parser.parse_args()
     table: dict[str, dict[str, list[float]]] = {}
     first = True
@@ -45,6 +59,7 @@ def main():
                 logger=LoggerConfig(backend="none", mode="disabled", progress=False),
                 num_threads=args.threads,
             )
+            cfg = with_overrides(cfg, args.set)
             t0 = time.perf_counter()
             summary = run_experiment(cfg)
             minutes = (time.perf_counter() - t0) / 60
@@ -66,6 +81,21 @@ def main():
         mins = f"{sum(entry['minutes']) / len(entry['minutes']):.1f} min/run" if entry["minutes"] else ""
         print(f"  {policy:>15}: SR {sr[0]:.3f} [{sr[1]:.3f}, {sr[2]:.3f}]  "
               f"ES {es[0]:.3f} [{es[1]:.3f}, {es[2]:.3f}]  {mins}")
+
+
+def with_overrides(cfg: ExperimentConfig, overrides: list[str]) -> ExperimentConfig:
+    """``cfg`` with each ``dotted.key=value`` (the value read as YAML) replaced."""
+    data = as_dict(cfg)
+    for item in overrides:
+        path, sep, text = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--set {item!r}: expected KEY=VALUE")
+        *parents, leaf = path.split(".")
+        node = data
+        for part in parents:
+            node = node[part]
+        node[leaf] = yaml.safe_load(text)
+    return to_dataclass(data)
 
 
 if __name__ == "__main__":
