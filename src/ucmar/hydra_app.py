@@ -175,8 +175,19 @@ class _HeldStderr(io.TextIOBase):
             self.parts = []
 
     def summary(self) -> str:
-        """Hydra's report on one line (its first three lines, without the HYDRA_FULL_ERROR
-        hint)."""
-        lines = [line.strip() for line in "".join(self.parts).splitlines()
-                 if line.strip() and "HYDRA_FULL_ERROR" not in line]
-        return "; ".join(lines[:3]) or "the command line could not be parsed"
+        """Hydra's report on one line: its sentences joined by ``; ``, an indented list
+        (``Available options in 'comm':`` and the names below it) folded into
+        ``name, name, ...``, without the config search path and the HYDRA_FULL_ERROR
+        hint."""
+        sentences: list[str] = []
+        for line in "".join(self.parts).splitlines():
+            if not line.strip() or "HYDRA_FULL_ERROR" in line:
+                continue
+            if line.startswith("Config search path"):
+                break
+            if line[:1].isspace() and sentences:  # an item of the list above
+                sep = " " if sentences[-1].endswith(":") else ", "
+                sentences[-1] += sep + line.strip()
+            else:
+                sentences.append(line.strip())
+        return "; ".join(sentences) or "the command line could not be parsed"

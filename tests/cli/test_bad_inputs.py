@@ -66,6 +66,10 @@ CASES = {
     "unknown family": (["env.family=bogus"], "env.family='bogus' is not valid"),
     "unknown backend": (["logger.backend=bogus"], "logger.backend='bogus' is not valid"),
     "unknown key (Hydra)": (["bogus=1"], "Could not override 'bogus'"),
+    "unknown strategy preset (Hydra)": (
+        ["comm=bogus"], "Could not find 'comm/bogus'; Available options in 'comm': always, "
+                        "ic3net, nearest, none, random, tarmac, ucmar"),
+    "unknown env preset (Hydra)": (["env=bogus"], "'env': file, mazes, random, warehouse"),
     "wrong type (Hydra)": (["env.size=abc"], "Value 'abc' of type 'str' could not be converted"),
 }
 
