@@ -65,9 +65,10 @@ class RewardConfig:
     step_cost: float = 0.0
     shaping: float = 0.0
     team: bool = False
-    # discount of the shaping potential, gamma Phi(s') - Phi(s); null = algo.gamma (set by
-    # to_dataclass), 1.0 = the plain distance progress d(t-1) - d(t) of before
-    gamma: float | None = None
+    # discount of the shaping potential, gamma Phi(s') - Phi(s): 1.0 = the undiscounted
+    # potential, the plain progress d(t-1) - d(t) (default: it learned better, see
+    # docs/results.md); null = algo.gamma (filled in by to_dataclass)
+    gamma: float | None = 1.0
 
 
 @dataclass

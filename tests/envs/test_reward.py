@@ -53,12 +53,12 @@ def test_gamma_one_is_the_old_plain_progress():
         [0.5, -0.5, 0.0])
 
 
-def test_config_takes_the_learners_gamma_unless_set():
-    assert to_dataclass(ExperimentConfig()).env.reward.gamma == 0.99  # algo.gamma
-    cfg = to_dataclass({"algo": {"gamma": 0.9}})
-    assert cfg.env.reward.gamma == 0.9
-    cfg = to_dataclass({"algo": {"gamma": 0.9}, "env": {"reward": {"gamma": 1.0}}})
-    assert cfg.env.reward.gamma == 1.0
+def test_config_shapes_undiscounted_unless_null_asks_for_the_learners_gamma():
+    assert to_dataclass(ExperimentConfig()).env.reward.gamma == 1.0  # the default
+    cfg = to_dataclass({"algo": {"gamma": 0.9}, "env": {"reward": {"gamma": None}}})
+    assert cfg.env.reward.gamma == 0.9  # null: algo.gamma
+    cfg = to_dataclass({"algo": {"gamma": 0.9}, "env": {"reward": {"gamma": 0.5}}})
+    assert cfg.env.reward.gamma == 0.5
 
 
 def test_team_reward_is_the_same_mean_for_every_agent():

@@ -82,10 +82,10 @@ def test_sweeps_compose_to_their_grid_of_valid_jobs(sweep, grid):
 
 def test_experiment_config_defaults_are_the_composed_default_config():
     """``ExperimentConfig()`` is what ``python -m ucmar.run`` runs without overrides (both
-    through :func:`to_dataclass`, which fills ``env.reward.gamma=null`` with ``algo.gamma``)."""
+    through :func:`to_dataclass`, which fills an ``env.reward.gamma=null`` with ``algo.gamma``)."""
     composed = to_dataclass(compose_cfg(["run_dir=."]))
     assert asdict(composed) == asdict(to_dataclass(ExperimentConfig(run_dir=".")))
-    assert composed.env.reward.gamma == composed.algo.gamma == 0.99
+    assert (composed.env.reward.gamma, composed.algo.gamma) == (1.0, 0.99)
     # the drifted defaults of before, pinned: 12x12 maps, shaping 0.1, 16 conv channels
     assert (composed.env.size, composed.env.reward.shaping, composed.model.conv_channels) == (
         12, 0.1, 16)
