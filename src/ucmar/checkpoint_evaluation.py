@@ -120,8 +120,7 @@ def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = 
     :class:`CheckpointError` (unreadable checkpoint, or :class:`IncompatibleCheckpointError`
     for an interface mismatch) or :class:`ConfigError` (a bad requested value).
     """
-    from ucmar.envs.check import ENV_ARGUMENT_ERRORS
-    from ucmar.envs.factory import make_env_from_config
+    from ucmar.envs.factory import ENV_ARGUMENT_ERRORS, make_env_from_config
     from ucmar.strategies import build_policy, observation_shape
 
     path = Path(path)

@@ -2,7 +2,8 @@
 
 :func:`check_experiment` validates the config (ranges, choices, seeds, threads, finite
 numbers: :func:`ucmar.config.validate`), the logger backend, the env arguments (by
-building the env's first train and eval instances: :mod:`ucmar.envs.check`), the policy
+building the env's first train and eval instances with
+:func:`~ucmar.envs.factory.make_env_from_config`), the policy
 (a registered strategy, built once) and the run
 folder (a folder holding a run is only resumed; a resumed checkpoint must be readable,
 finite and made by the same config). Each failure is a :class:`~ucmar.config.ConfigError`
@@ -47,24 +48,17 @@ def check_policy(cfg: ExperimentConfig) -> None:
 
 
 def check_env(env: EnvConfig, *, train_seed: int, eval_seed: int) -> None:
-    """Raise :class:`ConfigError` with the env's own message if ``env`` cannot be built."""
-    from ucmar.envs.check import ENV_ARGUMENT_ERRORS, check_env_arguments
+    """Raise :class:`ConfigError` with the env's own message if ``env`` cannot be built:
+    the env that training and evaluation build, whose construction validates every argument
+    and generates the first instance of its split."""
+    from ucmar.envs.factory import ENV_ARGUMENT_ERRORS, make_env_from_config
 
-    kwargs = dict(family=env.family, num_agents=env.num_agents, size=env.size,
-                  max_steps=env.max_steps, on_target=env.on_target,
-                  collision_system=env.collision_system, obs_radius=env.obs_radius,
-                  reward=as_dict_reward(env), map_options=env.map_options)
     try:
-        check_env_arguments(**kwargs, seed=train_seed, splits=("train",))
-        check_env_arguments(**kwargs, seed=eval_seed, splits=("eval",))
+        make_env_from_config(env, num_envs=None, seed=train_seed, split="train")
+        make_env_from_config(env, num_envs=None, seed=eval_seed, split="eval")
     except ENV_ARGUMENT_ERRORS as exc:
         text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         raise ConfigError(f"env: {text}") from exc
-
-
-def as_dict_reward(env: EnvConfig) -> dict:
-    r = env.reward
-    return dict(goal=r.goal, step_cost=r.step_cost, shaping=r.shaping, team=r.team)
 
 
 def check_run_dir(cfg: ExperimentConfig) -> None:

@@ -7,6 +7,10 @@ from dataclasses import asdict
 from ucmar.config import EnvConfig
 from ucmar.envs.pogema import PogemaEnv
 
+# what building an env raises for a bad argument (the env and the map generators validate
+# every argument and generate one instance at construction; a missing map file is OSError)
+ENV_ARGUMENT_ERRORS = (ValueError, TypeError, KeyError, OSError)
+
 
 def make_env_from_config(cfg: EnvConfig, *, num_envs: int | None, seed: int, split: str,
                          num_agents: int | None = None) -> PogemaEnv:
