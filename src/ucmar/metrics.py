@@ -20,6 +20,12 @@ Per finished episode, with ``N`` agents, ``L`` the episode length (steps taken) 
   as the paper's CommCost figure does.
 - ``episode_length``: ``L``.
 
+POGEMA's own episode metrics (``POGEMA_METRICS``, :func:`pogema_metrics`, as its
+``infos[0]["metrics"]`` reports them; used for POGEMA-benchmark files):
+``ISR`` (fraction of agents on their goal at the end; under ``finish``, that arrived),
+``CSR`` (1 if all are), ``SoC`` and ``makespan`` counted to the step from which each agent
+stays on its goal (``+1`` per agent, POGEMA's convention).
+
 The gate metrics need the rollout to carry ``("agents", "gate")`` and, for the second,
 ``("agents", "neighbour_mask")``; they count the steps of the episode that the rollout
 holds (all of them for evaluation rollouts, which start at a reset).
@@ -30,6 +36,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import scipy.stats
 import torch
 from tensordict import TensorDictBase
@@ -149,3 +156,34 @@ def mean_and_interval(values, confidence: float = 0.95,
     t = float(scipy.stats.t.ppf(0.5 + confidence / 2.0, x.numel() - 1))
     half = t * x.std(unbiased=True).item() / math.sqrt(x.numel())
     return (mean, max(mean - half, bounds[0]), min(mean + half, bounds[1]))
+
+
+POGEMA_METRICS = ("ISR", "CSR", "SoC", "makespan")
+POGEMA_METRIC_BOUNDS = {"ISR": (0.0, 1.0), "CSR": (0.0, 1.0), "SoC": (0.0, math.inf),
+                        "makespan": (0.0, math.inf)}
+
+
+def pogema_metrics(on_goal: np.ndarray, arrived: np.ndarray, on_target: str) -> dict:
+    """POGEMA's episode metrics of one episode.
+
+    Args:
+        on_goal: bool ``(L, N)``, agent ``i`` on its goal after step ``t`` (``L`` steps).
+        arrived: bool ``(N,)``, reached its goal at some step (used under ``"finish"``).
+        on_target: ``"nothing"`` or ``"finish"``.
+    """
+    steps, n = on_goal.shape
+    last = steps - 1
+    if on_target == "finish":
+        first = np.where(arrived, on_goal.argmax(0), last)
+        solve = np.where(arrived, first, last)
+        isr = float(arrived.mean())
+        csr = float(arrived.all())
+    else:
+        # the step from which the agent stays on its goal to the end (last step if not)
+        off = ~on_goal
+        last_off = np.where(off.any(0), steps - 1 - off[::-1].argmax(0), -1)
+        solve = np.where(on_goal[-1], last_off + 1, last)
+        isr = float(on_goal[-1].mean())
+        csr = float(on_goal[-1].all())
+    return {"ISR": isr, "CSR": csr, "SoC": float(solve.sum() + n),
+            "makespan": float(solve.max() + 1)}

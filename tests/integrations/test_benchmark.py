@@ -21,10 +21,10 @@ from ucmar.integrations.benchmark import (
     PolicyToRun,
     load_benchmark,
     make_instance,
-    pogema_metrics,
     run_benchmark,
     write_outputs,
 )
+from ucmar.metrics import pogema_metrics
 
 MAPS = {
     # 6 x 7, a wall with a gap

@@ -48,12 +48,16 @@ import yaml
 from ucmar import run_files
 from ucmar.config import EnvConfig
 from ucmar.envs.maps import MapInstance, load_maps
-from ucmar.metrics import mean_and_interval
+from ucmar.metrics import (
+    POGEMA_METRIC_BOUNDS,
+    POGEMA_METRICS,
+    mean_and_interval,
+    pogema_metrics,
+)
 
 BENCHMARK_CSV = "benchmark_results.csv"
 BENCHMARK_SUMMARY = "benchmark_summary.json"
 BENCHMARK_TABLE = "benchmark_summary.md"
-POGEMA_METRICS = ("ISR", "CSR", "SoC", "makespan")
 # ucmar's metric -> its column in benchmark_results.csv (POGEMA's makespan takes the name)
 PAPER_COLUMNS = {"success_rate": "success_rate", "episode_success": "episode_success",
                  "sum_of_costs": "sum_of_costs", "makespan": "paper_makespan",
@@ -64,8 +68,6 @@ ON_TARGET = ("nothing", "finish")
 COLLISION_SYSTEMS = ("priority", "block_both", "soft")
 _READ_KEYS = ("on_target", "max_episode_steps", "collision_system", "obs_radius", "seed",
               "num_agents", "map_name", "scenarios")
-_BOUNDS = {"ISR": (0.0, 1.0), "CSR": (0.0, 1.0), "SoC": (0.0, math.inf),
-           "makespan": (0.0, math.inf)}
 
 
 class BenchmarkFileError(ValueError):
@@ -247,32 +249,6 @@ def benchmark_instances(spec: BenchmarkSpec) -> list[BenchmarkInstance]:
 # --------------------------------------------------------------------------- metrics
 
 
-def pogema_metrics(on_goal: np.ndarray, arrived: np.ndarray, on_target: str) -> dict:
-    """POGEMA's episode metrics of one episode.
-
-    Args:
-        on_goal: bool ``(L, N)``, agent ``i`` on its goal after step ``t`` (``L`` steps).
-        arrived: bool ``(N,)``, reached its goal at some step (used under ``"finish"``).
-        on_target: ``"nothing"`` or ``"finish"``.
-    """
-    steps, n = on_goal.shape
-    last = steps - 1
-    if on_target == "finish":
-        first = np.where(arrived, on_goal.argmax(0), last)
-        solve = np.where(arrived, first, last)
-        isr = float(arrived.mean())
-        csr = float(arrived.all())
-    else:
-        # the step from which the agent stays on its goal to the end (last step if not)
-        off = ~on_goal
-        last_off = np.where(off.any(0), steps - 1 - off[::-1].argmax(0), -1)
-        solve = np.where(on_goal[-1], last_off + 1, last)
-        isr = float(on_goal[-1].mean())
-        csr = float(on_goal[-1].all())
-    return {"ISR": isr, "CSR": csr, "SoC": float(solve.sum() + n),
-            "makespan": float(solve.max() + 1)}
-
-
 def rollout_pogema_metrics(rollout, on_target: str) -> list[dict]:
     """:func:`pogema_metrics` of the first episode of every row of a ``(B, T)`` rollout."""
     from ucmar import keys
@@ -373,7 +349,7 @@ def summarize_rows(rows: list[dict]) -> dict:
         for n in dict.fromkeys(r["num_agents"] for r in rows):
             sel = [r for r in rows if r["policy"] == policy and r["num_agents"] == n]
             out[policy][n] = {m: mean_and_interval([r[m] for r in sel], 0.95,
-                                                   _BOUNDS.get(m, (0.0, math.inf)))
+                                                   POGEMA_METRIC_BOUNDS.get(m, (0.0, math.inf)))
                               for m in metrics if all(m in r for r in sel)}
             out[policy][n]["instances"] = len(sel)
     return out
