@@ -116,6 +116,9 @@ class CommConfig:
     gate_detach: bool = True  # the student gate reads z_obs without gradient (G_phi only)
     gate_mode: str = "straight_through"  # straight_through (hard g, ST gradient) | soft (g_hat)
     message_init: str = "orthogonal"  # orthogonal (live message path) | default (PyTorch's)
+    # attention only: clip c of the sender offsets embedded in keys and values (beyond the
+    # paper: Shaw et al. 2018's relative positions); null: the paper's position-free Eq. 16
+    relative_position: int | None = None
     rounds: int = 2  # TarMAC rounds
     # the strategy's own recurrent cell (the recurrent IC3Net / TarMAC of their papers):
     # null | gru | lstm; fills model.recurrent when that is null (recurrent_cell)
@@ -346,6 +349,14 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
         bad("comm.selector.radius", sel.radius, "a number >= 0, or null for all agents")
     if sel.top_k is not None and (not isinstance(sel.top_k, int) or sel.top_k < 1):
         bad("comm.selector.top_k", sel.top_k, "an integer >= 1, or null for all in radius")
+    offset_clip = cfg.comm.relative_position
+    if offset_clip is not None:
+        if not isinstance(offset_clip, int) or isinstance(offset_clip, bool) or offset_clip < 1:
+            bad("comm.relative_position", offset_clip, "null or an integer >= 1")
+        if cfg.comm.messenger != "attention":
+            bad("comm.relative_position", offset_clip,
+                f"null with comm.messenger={cfg.comm.messenger!r} (only the attention "
+                "messenger embeds sender offsets)")
     for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "algo.gamma", "algo.gae_lambda",
                  "env.reward.gamma"):
         value = _get(cfg, path)

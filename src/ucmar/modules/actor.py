@@ -75,12 +75,15 @@ def _make_gate(gate: str, d: int, gate_value: float, gate_p: float, tau_g: float
 
 def _make_messenger(messenger: str, d: int, d_msg: int, rounds: int,
                     tarmac_neighbours: bool,
-                    init: str = CommConfig.message_init) -> TensorDictModuleBase:
+                    init: str = CommConfig.message_init,
+                    relative_position: int | None = CommConfig.relative_position,
+                    ) -> TensorDictModuleBase:
     """The messenger named ``messenger`` (one of :data:`ucmar.config.MESSENGERS`)."""
     if messenger == "none":
         return ZeroMessenger(d_msg)
     if messenger == "attention":
-        return AttentionMessenger(d, d_msg=d_msg, init=init)
+        return AttentionMessenger(d, d_msg=d_msg, init=init,
+                                  relative_position=relative_position)
     if messenger == "tarmac":
         return TarMACMessenger(d, d_msg=d_msg, rounds=rounds, use_neighbours=tarmac_neighbours,
                                init=init)
@@ -99,6 +102,7 @@ def build_actor(
     gate_detach: bool = CommConfig.gate_detach,
     gate_mode: str = CommConfig.gate_mode,
     message_init: str = CommConfig.message_init,
+    relative_position: int | None = CommConfig.relative_position,
     rounds: int = CommConfig.rounds,
     radius: float | None = None,
     top_k: int | None = None,
@@ -136,6 +140,8 @@ def build_actor(
             in training, ``g`` in execution); see :class:`StudentGate`.
         message_init: ``"orthogonal"`` or ``"default"``, the init of the messenger's value
             path and of the fusion (:mod:`ucmar.modules.message_init`).
+        relative_position: the attention messenger's offset clip ``c`` (sender positions
+            in keys and values, see :class:`AttentionMessenger`), or None (the paper).
         rounds: TarMAC rounds.
         radius, top_k, distance: :class:`NeighbourSelector` options.
         tarmac_neighbours: restrict TarMAC to the selected neighbours (plus itself).
@@ -166,7 +172,7 @@ def build_actor(
     needs_selector = messenger == "attention" or (messenger == "tarmac" and tarmac_neighbours)
     if messenger_module is None:
         messenger_module = _make_messenger(messenger, d, message_dim, rounds, tarmac_neighbours,
-                                           message_init)
+                                           message_init, relative_position)
     else:
         needs_selector = True
     selector = NeighbourSelector(radius, top_k, distance) if needs_selector else None

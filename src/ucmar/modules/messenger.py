@@ -56,9 +56,20 @@ class AttentionMessenger(_Messenger):
     projections are bias-free, as in the equations. An agent with no valid slot gets exactly
     0, with finite gradients.
 
+    With ``relative_position=c`` (beyond the paper, whose messages do not say where their
+    sender stands) keys and values also carry the sender's offset from the receiver, as
+    Shaw et al. (2018)'s relative position representations: with
+    ``o_ij = clip(p_j - p_i, -c, c)`` per axis and two learned tables ``E^K``, ``E^V`` of
+    ``(2c + 1)^2`` rows, ``k_ij = W_k msg_j + E^K[o_ij]`` and ``v_ij = W_v msg_j +
+    E^V[o_ij]``, so ``alpha_ij`` and ``Msg_i`` can depend on where each neighbour is.
+    Computed without any ``(k, d)`` tensor per agent: ``q_i . E^K[o]`` for all ``o`` is one
+    ``(N, (2c+1)^2)`` product, and ``sum_j alpha_ij E^V[o_ij]`` is the weights binned by
+    offset times ``E^V``.
+
     Keys:
         in: ``z_obs`` ``(*B, N, d)``, ``neighbours`` int64 ``(*B, N, k)``,
-        ``neighbour_mask`` bool ``(*B, N, k)``.
+        ``neighbour_mask`` bool ``(*B, N, k)``; with ``relative_position``, also
+        ``position`` int64 ``(*B, N, 2)``.
         out: ``message`` ``(*B, N, d_msg)``.
 
     Args:
@@ -67,6 +78,9 @@ class AttentionMessenger(_Messenger):
         d_k: size of queries and keys (default ``d``).
         init: ``"orthogonal"`` (``W_msg``, ``W_v`` orthogonal: the value path keeps the
             norm of ``z``) or ``"default"`` (PyTorch's), see :mod:`ucmar.modules.message_init`.
+        relative_position: ``c``, the clip of the sender offsets embedded in keys and values
+            (see above), or None (the paper's Eq. 16). The tables start at ``N(0, 1/d_k)``
+            (keys) and ``N(0, 1/d_msg)`` (values): rows of norm about 1.
     """
 
     def __init__(
@@ -75,11 +89,23 @@ class AttentionMessenger(_Messenger):
         d_msg: int | None = None,
         d_k: int | None = None,
         init: str = CommConfig.message_init,
+        relative_position: int | None = CommConfig.relative_position,
         *,
-        in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.NEIGHBOURS, keys.NEIGHBOUR_MASK),
+        in_keys: Sequence[NestedKey] = (
+            keys.Z_OBS,
+            keys.NEIGHBOURS,
+            keys.NEIGHBOUR_MASK,
+            keys.POSITION,
+        ),
         out_keys: Sequence[NestedKey] = (keys.MESSAGE,),
     ) -> None:
-        super().__init__(in_keys, out_keys)
+        if relative_position is not None and (
+            isinstance(relative_position, bool) or not isinstance(relative_position, int)
+            or relative_position < 1
+        ):
+            raise ValueError("relative_position must be None or an integer >= 1, got "
+                             f"relative_position={relative_position!r}")
+        super().__init__(list(in_keys)[: 3 if relative_position is None else 4], out_keys)
         d_msg = d_msg or d
         d_k = d_k or d
         self.d_k = d_k
@@ -88,9 +114,31 @@ class AttentionMessenger(_Messenger):
         self.w_k = nn.Linear(d_msg, d_k, bias=False)
         self.w_v = nn.Linear(d_msg, d_msg, bias=False)
         init_message_layers((self.w_msg, self.w_v), init)
+        self.relative_position = relative_position
+        if relative_position is not None:
+            n_offsets = (2 * relative_position + 1) ** 2
+            self.offset_key = nn.Parameter(torch.randn(n_offsets, d_k) / math.sqrt(d_k))
+            self.offset_value = nn.Parameter(torch.randn(n_offsets, d_msg) / math.sqrt(d_msg))
+
+    def offset_index(self, position: torch.Tensor, neighbours: torch.Tensor) -> torch.Tensor:
+        """Row of ``E^K``/``E^V`` for each slot: int64 ``(*B, N, k)``, the offset
+        ``o = clip(p_j - p_i, -c, c)`` of slot ``j`` as ``(o_row + c) (2c + 1) + o_col + c``."""
+        c = self.relative_position
+        n = position.shape[-2]
+        index = 0
+        for axis in range(2):
+            coord = position[..., axis].long()  # (*B, N)
+            sender = coord.unsqueeze(-2).expand(*coord.shape[:-1], n, n).gather(-1, neighbours)
+            offset = (sender - coord.unsqueeze(-1)).clamp(-c, c) + c  # (*B, N, k) in [0, 2c]
+            index = index * (2 * c + 1) + offset
+        return index
 
     def attend(
-        self, z_obs: torch.Tensor, neighbours: torch.Tensor, mask: torch.Tensor
+        self,
+        z_obs: torch.Tensor,
+        neighbours: torch.Tensor,
+        mask: torch.Tensor,
+        position: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Returns ``Msg`` ``(*B, N, d_msg)`` and the weights ``alpha`` ``(*B, N, k)``.
 
@@ -105,23 +153,41 @@ class AttentionMessenger(_Messenger):
         query = self.w_q(z_obs)
         key, value = self.w_k(draft), self.w_v(draft)
         scale = 1.0 / math.sqrt(self.d_k)
+        offset_scores = offsets = None
+        if self.relative_position is not None:
+            if position is None:
+                raise ValueError("relative_position needs the agents' positions")
+            offsets = self.offset_index(position, neighbours)  # (*B, N, k)
+            # q_i . E^K[o_ij]: all offsets' scores, then each slot's
+            offset_scores = (query @ self.offset_key.T).gather(-1, offsets)
         # a traced program (torch.export with a dynamic number of agents) holds the one
         # path that is valid, and linear in cost, at every N
         if not traced() and z_obs.shape[-2] <= DENSE_MAX_AGENTS:  # no guard on a traced N
             all_scores = query @ key.transpose(-1, -2)  # (*B, N, N)
-            alpha = masked_softmax(all_scores.gather(-1, neighbours) * scale, mask)
+            scores = all_scores.gather(-1, neighbours)
+            if offset_scores is not None:
+                scores = scores + offset_scores
+            alpha = masked_softmax(scores * scale, mask)
             # scatter_add: a padding slot repeating a real neighbour's index adds its 0 weight
             weights = torch.zeros_like(all_scores).scatter_add_(-1, neighbours, alpha)
-            return weights @ value, alpha
-        key_nb, value_nb = gather_agents(torch.cat([key, value], dim=-1), neighbours).split(
-            [self.d_k, value.shape[-1]], dim=-1
-        )  # (*B, N, k, d_k), (*B, N, k, d_msg)
-        alpha = masked_softmax((key_nb * query.unsqueeze(-2)).sum(-1) * scale, mask)
-        return (alpha.unsqueeze(-1) * value_nb).sum(-2), alpha
+            message = weights @ value
+        else:
+            key_nb, value_nb = gather_agents(torch.cat([key, value], dim=-1), neighbours).split(
+                [self.d_k, value.shape[-1]], dim=-1
+            )  # (*B, N, k, d_k), (*B, N, k, d_msg)
+            scores = (key_nb * query.unsqueeze(-2)).sum(-1)
+            if offset_scores is not None:
+                scores = scores + offset_scores
+            alpha = masked_softmax(scores * scale, mask)
+            message = (alpha.unsqueeze(-1) * value_nb).sum(-2)
+        if offsets is not None:  # + sum_j alpha_ij E^V[o_ij]: the weights binned by offset
+            binned = alpha.new_zeros((*alpha.shape[:-1], self.offset_value.shape[0]))
+            message = message + binned.scatter_add_(-1, offsets, alpha) @ self.offset_value
+        return message, alpha
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        z, neighbours, mask = (tensordict.get(key) for key in self.in_keys[:3])
-        tensordict.set(self.out_keys[0], self.attend(z, neighbours, mask)[0])
+        inputs = [tensordict.get(key) for key in self.in_keys]
+        tensordict.set(self.out_keys[0], self.attend(*inputs)[0])
         return tensordict
 
 
