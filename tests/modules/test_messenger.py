@@ -213,3 +213,61 @@ def test_both_attention_paths_match_a_loop_reference(monkeypatch):
         results[limit] = (zz.grad.clone(), m.w_q.weight.grad.clone())
     for a, b in zip(results[128], results[0]):
         assert torch.allclose(a, b, atol=1e-5)
+
+
+def offset_attention(c=1):
+    """d = d_k = d_msg = 1, msg = q = v = z, keys from the offsets only (W_k = 0)."""
+    messenger = AttentionMessenger(d=1, relative_position=c)
+    with torch.no_grad():
+        for layer in (messenger.w_msg, messenger.w_q, messenger.w_v):
+            layer.weight.fill_(1.0)
+        messenger.w_k.weight.zero_()
+        messenger.offset_key.zero_()
+        messenger.offset_value.zero_()
+    return messenger
+
+
+def test_relative_position_hand_case():
+    # receiver 0 at (2, 2); agent 1 at (2, 3): offset (0, +1), row (0+1)*3 + (1+1) = 5;
+    # agent 2 at (0, 2): offset (-2, 0), clipped to (-1, 0), row (-1+1)*3 + (0+1) = 1
+    messenger = offset_attention(c=1)
+    with torch.no_grad():
+        messenger.offset_key[5] = math.log(3.0)  # score q_0 * ln 3 = ln 3 (z_0 = 1), d_k = 1
+        messenger.offset_value[5] = 10.0
+        messenger.offset_value[1] = 100.0
+    z = torch.tensor([[1.0], [2.0], [3.0]])
+    position = torch.tensor([[2, 2], [2, 3], [0, 2]])
+    neighbours = torch.tensor([[1, 2], [0, 2], [0, 1]])
+    mask = torch.tensor([[True, True], [False, False], [False, False]])
+    msg, alpha = messenger.attend(z, neighbours, mask, position)
+    # exp(ln 3) : exp(0) = 3 : 1
+    assert torch.allclose(alpha[0], torch.tensor([0.75, 0.25]))
+    # 0.75 * (z_1 + E^V[5]) + 0.25 * (z_2 + E^V[1]) = 0.75 * 12 + 0.25 * 103
+    assert torch.allclose(msg[0], torch.tensor([34.75]))
+    assert torch.equal(msg[1:], torch.zeros(2, 1))  # no valid slot: exactly 0
+
+
+def test_relative_position_translation_invariant_and_reads_position_key():
+    torch.manual_seed(0)
+    messenger = AttentionMessenger(d=6, relative_position=3)
+    assert messenger.in_keys[-1] == keys.POSITION
+    z = torch.randn(2, 5, 6)
+    position = torch.randint(0, 9, (2, 5, 2))
+    neighbours = torch.randint(0, 5, (2, 5, 3))
+    mask = torch.rand(2, 5, 3) > 0.3
+    msg, _ = messenger.attend(z, neighbours, mask, position)
+    shifted, _ = messenger.attend(z, neighbours, mask, position + torch.tensor([4, -7]))
+    assert torch.allclose(msg, shifted)
+    # the offsets matter: moving one sender changes what its receivers get
+    moved = position.clone()
+    moved[..., 0, :] += 2
+    changed, _ = messenger.attend(z, neighbours, mask, moved)
+    receives_from_0 = ((neighbours == 0) & mask).any(-1)
+    assert receives_from_0.any()
+    assert not torch.allclose(changed[receives_from_0], msg[receives_from_0])
+
+
+def test_relative_position_refuses_a_bad_clip():
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="relative_position"):
+            AttentionMessenger(d=4, relative_position=bad)

@@ -166,6 +166,8 @@ def test_launchers_compose(launcher, target):
     ("comm.selector.radius=-1", "comm.selector.radius=-1"),
     ("comm.selector.top_k=0", "comm.selector.top_k=0"),
     ("comm.tau_g=1.5", "comm.tau_g=1.5"),
+    ("comm.relative_position=0", "comm.relative_position=0.*integer >= 1"),
+    ("comm=tarmac comm.relative_position=3", "comm.relative_position=3.*messenger='tarmac'"),
     ("comm.gate_p=-0.1", "comm.gate_p=-0.1"),
     ("algo.total_frames=0", "algo.total_frames=0"),
     ("env.family=forest", "'forest'.*one of \\['benchmark_mazes', 'benchmark_random', 'file', 'mazes', 'random', 'warehouse'\\]"),
@@ -173,7 +175,7 @@ def test_launchers_compose(launcher, target):
     ("logger.backend=mlflow", "mlflow.*csv"),
 ])
 def test_bad_values_are_refused_with_the_value_and_the_choices(override, message):
-    cfg = to_dataclass(compose_cfg([override, "run_dir=."]))
+    cfg = to_dataclass(compose_cfg([*override.split(), "run_dir=."]))
     with pytest.raises(ConfigError, match=message):
         validate(cfg)
 
