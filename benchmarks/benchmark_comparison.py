@@ -25,7 +25,7 @@ import re
 from collections import defaultdict
 from pathlib import Path
 
-from ucmar.metrics import POGEMA_METRIC_BOUNDS, mean_and_interval
+from ucmar.metrics import POGEMA_METRIC_BOUNDS, mean_and_interval, paired_difference
 
 NAME = re.compile(r"(?P<strategy>.+)_s(?P<seed>\d+)_(?P<set>[a-z]+)$")
 METRICS = ("ISR", "CSR", "SoC", "success_rate", "gate_rate")
@@ -110,12 +110,8 @@ def main() -> None:
                     continue
                 parts = []
                 for m in a.diff_metrics:
-                    diffs = [seeds[k][m] - base[k][m] for k in common]
-                    mean, low, high = mean_and_interval(diffs)
-                    if len(common) < 2 or high == low:  # no spread: no interval to judge
-                        excl = "n/a"
-                    else:
-                        excl = "yes" if low > 0 or high < 0 else "no"
+                    mean, low, high, excl = paired_difference(
+                        [seeds[k][m] for k in common], [base[k][m] for k in common])
                     parts.append(f"{mean:+.3f} [{low:+.3f}, {high:+.3f}] | {excl}")
                 print(f"| {s} | {n} | {len(common)} | " + " | ".join(parts) + " |")
 

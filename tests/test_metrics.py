@@ -6,7 +6,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from ucmar.metrics import episode_metrics, mean_and_interval
+from ucmar.metrics import episode_metrics, mean_and_interval, paired_difference
 
 
 def rollout(gate, active, done, neighbour_mask=None):
@@ -59,3 +59,18 @@ def test_interval_is_student_t_and_clipped_to_bounds():
     assert (mean, low, high) == pytest.approx((2.0, 2.0 - half, 2.0 + half))
     assert mean_and_interval([0.9, 1.0, 1.0], bounds=(0.0, 1.0))[2] == 1.0
     assert mean_and_interval([0.5]) == (0.5, 0.5, 0.5)
+
+
+def test_paired_difference_hand_cases():
+    # differences 1, 2, 3: mean 2, sd 1, t_{0.975, 2} = 4.3027: half-width 4.3027 / sqrt(3)
+    mean, low, high, verdict = paired_difference([2.0, 4.0, 6.0], [1.0, 2.0, 3.0])
+    assert mean == pytest.approx(2.0)
+    assert (low, high) == pytest.approx((2.0 - 2.4841, 2.0 + 2.4841), abs=1e-4)
+    assert verdict == "no"
+    # differences 0.9, 1.0, 1.1: sd 0.1, half-width 0.2484: excludes 0
+    assert paired_difference([1.9, 2.0, 2.1], [1.0, 1.0, 1.0])[3] == "yes"
+    assert paired_difference([0.0, 0.0, 0.1], [1.0, 1.0, 1.0])[3] == "yes"  # below 0
+    assert paired_difference([1.0], [0.5])[3] == "n/a"  # one pair: no interval
+    assert paired_difference([1.0, 2.0], [0.5, 1.5])[3] == "n/a"  # no spread
+    with pytest.raises(ValueError):
+        paired_difference([1.0, 2.0], [1.0])

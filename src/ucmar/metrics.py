@@ -158,6 +158,20 @@ def mean_and_interval(values, confidence: float = 0.95,
     return (mean, max(mean - half, bounds[0]), min(mean + half, bounds[1]))
 
 
+def paired_difference(values, baseline, confidence: float = 0.95
+                      ) -> tuple[float, float, float, str]:
+    """The difference ``values - baseline`` paired element by element (e.g. by training
+    seed): ``(mean, low, high, excludes_zero)``, a Student-t interval of the per-pair
+    differences (:func:`mean_and_interval`, unbounded) and ``"yes"``/``"no"`` whether it
+    excludes 0, or ``"n/a"`` when there is no interval to judge (fewer than two pairs, or
+    every pair gives the same difference)."""
+    diffs = [v - b for v, b in zip(values, baseline, strict=True)]
+    mean, low, high = mean_and_interval(diffs, confidence)
+    if len(diffs) < 2 or high == low:
+        return mean, low, high, "n/a"
+    return mean, low, high, "yes" if low > 0 or high < 0 else "no"
+
+
 POGEMA_METRICS = ("ISR", "CSR", "SoC", "makespan")
 POGEMA_METRIC_BOUNDS = {"ISR": (0.0, 1.0), "CSR": (0.0, 1.0), "SoC": (0.0, math.inf),
                         "makespan": (0.0, math.inf)}

@@ -1,0 +1,83 @@
+"""Compare strategies over training seeds on the runs' own held-out evaluations.
+
+Reads the ``results.json`` that ``python -m ucmar.run`` wrote in each run folder
+(``--runs`` folders named ``<strategy>_s<seed>``, e.g. ``none_s0``, ``alwaysrel_s2``; the
+name before ``_s`` is the label), and prints:
+
+- each label's held-out metrics: the mean over seeds of the per-run means over the
+  evaluation episodes, and a 95% Student-t interval over seeds
+  (``ucmar.metrics.mean_and_interval``);
+- each label's difference to ``--baseline``, paired by training seed (seed ``s`` of every
+  run trained on the same instance schedule and is evaluated on the same held-out
+  instances): mean and 95% interval of the per-seed differences, and whether that interval
+  excludes 0 (``ucmar.metrics.paired_difference``).
+
+    python benchmarks/run_comparison.py --runs /work/runs/pbr/* --baseline none
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from collections import defaultdict
+from pathlib import Path
+
+from ucmar.metrics import METRICS, mean_and_interval, paired_difference
+from ucmar.run_files import RESULTS_JSON
+
+NAME = re.compile(r"(?P<label>.+)_s(?P<seed>\d+)$")
+SHOWN = ("success_rate", "episode_success", "sum_of_costs", "gate_rate",
+         "messages_per_agent_step")
+
+
+def per_seed_means(runs: list[Path]) -> dict[str, dict[int, dict[str, float]]]:
+    """``{label: {seed: {metric: mean over the run's held-out episodes}}}``."""
+    table: dict = defaultdict(dict)
+    for run in runs:
+        m = NAME.match(run.name)
+        if m is None or not (run / RESULTS_JSON).is_file():
+            continue
+        evaluation = json.loads((run / RESULTS_JSON).read_text())["eval"]
+        table[m["label"]][int(m["seed"])] = {
+            k: v[0] for k, v in evaluation.items() if k in SHOWN and v[0] is not None}
+    return table
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--runs", type=Path, nargs="+", required=True)
+    p.add_argument("--baseline", default="none")
+    p.add_argument("--diff-metrics", nargs="+", default=["success_rate", "episode_success"])
+    a = p.parse_args()
+    table = per_seed_means(a.runs)
+    print("| label | seeds | " + " | ".join(SHOWN) + " |")
+    print("|---|---:|" + "---|" * len(SHOWN))
+    for label, seeds in sorted(table.items()):
+        cells = []
+        for metric in SHOWN:
+            values = [v[metric] for v in seeds.values() if metric in v]
+            if not values:
+                cells.append("-")
+                continue
+            mean, low, high = mean_and_interval(values, bounds=METRICS[metric].bounds)
+            cells.append(f"{mean:.3f} [{low:.3f}, {high:.3f}]")
+        print(f"| {label} | {len(seeds)} | " + " | ".join(cells) + " |")
+    base = table.get(a.baseline, {})
+    print(f"\nDifference to {a.baseline}, paired by seed, mean [95% CI] | excludes 0\n")
+    print("| label | seeds | " + " | ".join(a.diff_metrics) + " |")
+    print("|---|---:|" + "---|" * len(a.diff_metrics))
+    for label, seeds in sorted(table.items()):
+        common = sorted(set(seeds) & set(base))
+        if label == a.baseline or not common:
+            continue
+        parts = []
+        for metric in a.diff_metrics:
+            mean, low, high, excl = paired_difference(
+                [seeds[s][metric] for s in common], [base[s][metric] for s in common])
+            parts.append(f"{mean:+.3f} [{low:+.3f}, {high:+.3f}] {excl}")
+        print(f"| {label} | {len(common)} | " + " | ".join(parts) + " |")
+
+
+if __name__ == "__main__":
+    main()
