@@ -118,6 +118,42 @@ def test_metrics_equal_pogemas_own_on_the_same_episodes(tmp_path, collision_syst
     assert {r["CSR"] for r in rows} == {0.0, 1.0}
 
 
+class FollowGuidance(TensorDictModuleBase):
+    """Takes the first move whose guidance channel (3 + m) is on at the view's centre."""
+
+    in_keys = [keys.OBSERVATION]
+    out_keys = [keys.ACTION]
+
+    def __init__(self):
+        super().__init__()
+        self.channels = set()
+
+    def forward(self, td):
+        obs = td.get(keys.OBSERVATION)
+        self.channels.add(obs.shape[-3])
+        r = obs.shape[-1] // 2
+        centre = obs[..., 3:7, r, r]  # (*B, N, 4): up, down, left, right
+        td.set(keys.ACTION, torch.where(centre.any(-1), centre.argmax(-1) + 1, 0))
+        return td
+
+
+def test_guided_policies_read_the_guidance_channels_of_each_file_map(tmp_path):
+    """A checkpoint trained with env.observation=guided is run with the 7 channels, built
+    from each file map's static grid: following them crosses room-a's wall by its gap,
+    which the straight-line rule (rows first) cannot."""
+    spec = load_benchmark(write_benchmark(tmp_path))
+    follower = FollowGuidance()
+    guided = run_benchmark({"guide": PolicyToRun(follower)}, spec, obs_radius=3, num_envs=3,
+                           pad=True, observation="guided")
+    assert follower.channels == {7}
+    straight = run_benchmark({"go": PolicyToRun(GoToGoal())}, spec, obs_radius=3, num_envs=3,
+                             pad=True)
+    isr = {(r["map_name"], r["num_agents"], r["seed"]): r["ISR"] for r in straight}
+    room_a = [r for r in guided if r["map_name"] == "room-a"]
+    assert all(r["ISR"] >= isr[(r["map_name"], r["num_agents"], r["seed"])] for r in room_a)
+    assert sum(r["ISR"] for r in room_a) > sum(isr[k] for k in isr if k[0] == "room-a")
+
+
 def test_instances_follow_the_scenario_or_pogemas_seeded_generation(tmp_path):
     spec = load_benchmark(write_benchmark(tmp_path))
     a = make_instance(spec, "room-a", 4, seed=1)

@@ -279,7 +279,8 @@ class PolicyToRun:
 
 def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_radius: int, *,
                   num_envs: int = 8, greedy: bool = False, seed: int = 0,
-                  pad: bool = False) -> list[dict]:
+                  pad: bool = False,
+                  observation: str = EnvConfig.observation) -> list[dict]:
     """Every policy on every instance of ``spec``; one row per policy x instance with
     ``map_name, num_agents, seed``, POGEMA's metrics and the paper's (:data:`PAPER_COLUMNS`).
 
@@ -287,7 +288,9 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
     first padded to the largest height and width of the file the way POGEMA draws the
     outside of a map (:func:`~ucmar.envs.maps.pad_like_pogema`), so all maps of one N run
     in one batch: much faster with many shapes, the same moves and metrics, and views that
-    differ from ``pogema_v0``'s only where they reach the ring around the padded grid."""
+    differ from ``pogema_v0``'s only where they reach the ring around the padded grid.
+    ``observation`` is the env's ``env.observation`` (``guided`` for a policy trained on the
+    guidance channels, which ucmar's env computes from each map file's static grid)."""
     instances = benchmark_instances(spec)
     if pad:
         shape = tuple(max(item.instance.shape[i] for item in instances) for i in (0, 1))
@@ -303,7 +306,7 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
             torch.manual_seed(seed)
             for (_, n), items in groups.items():
                 for item, metrics in zip(items, _run_group(policy, items, n, spec, obs_radius,
-                                                           num_envs, greedy)):
+                                                           num_envs, greedy, observation)):
                     results[id(item)] = metrics
         for item in instances:
             rows.append({"policy": name, "map_name": item.map_name,
@@ -312,7 +315,7 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
     return rows
 
 
-def _run_group(policy: PolicyToRun, items, n, spec, obs_radius, num_envs, greedy):
+def _run_group(policy: PolicyToRun, items, n, spec, obs_radius, num_envs, greedy, observation):
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from ucmar.envs import PogemaEnv
@@ -323,7 +326,7 @@ def _run_group(policy: PolicyToRun, items, n, spec, obs_radius, num_envs, greedy
     batch = min(num_envs, len(items))
     env = PogemaEnv("file", n, max_steps=spec.max_episode_steps, on_target=spec.on_target,
                     collision_system=spec.collision_system, obs_radius=obs_radius,
-                    batch_size=batch, split="eval",
+                    batch_size=batch, split="eval", observation=observation,
                     map_str=items[0].instance.to_map_string())
     core = env.core
     env = with_policy_transforms(env, policy.core)
@@ -419,7 +422,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
         policies["uniform_random"] = PolicyToRun(UniformRandomPolicy())
         policies["astar"] = PolicyToRun(AStarPolicy(radius, seed=seed))
     rows = run_benchmark(policies, spec, radius, num_envs=num_envs, greedy=greedy, seed=seed,
-                         pad=pad)
+                         pad=pad, observation=trained.env.observation)
     summary = summarize_rows(rows)
     out = (Path(checkpoint).resolve().parent / "benchmark" / spec.path.stem
            if out is None else Path(out))
@@ -435,7 +438,8 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
 
 def _protocol(env: EnvConfig) -> dict:
     return {"max_episode_steps": env.max_steps, "on_target": env.on_target,
-            "collision_system": env.collision_system, "obs_radius": env.obs_radius}
+            "collision_system": env.collision_system, "obs_radius": env.obs_radius,
+            "observation": env.observation}
 
 
 def main(c: dict, load) -> float:
