@@ -1,8 +1,9 @@
 """Compare strategies over training seeds on POGEMA-benchmark results.
 
 Reads the ``benchmark_results.csv`` that ``python -m ucmar.evaluate checkpoint=C
-benchmark=FILE`` wrote for each run (``--runs`` folders named ``<strategy>_s<seed>_<set>``,
-e.g. ``none_s0_random``), and prints, per map set and agent count:
+benchmark=FILE`` wrote for each run (``--runs`` folders named ``<label>_s<seed>_<set>``,
+e.g. ``none_s0_random``; the label is the strategy or a name for a variant of it, such as
+``gvnone`` for ``none`` with another observation), and prints, per map set and agent count:
 
 - each strategy's metrics: the mean over seeds of the per-seed mean over the file's
   instances, and a 95% Student-t interval over seeds (``ucmar.metrics.mean_and_interval``);
@@ -21,10 +22,12 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import re
 from collections import defaultdict
 from pathlib import Path
 
+from ucmar.integrations.benchmark import BENCHMARK_SUMMARY
 from ucmar.metrics import POGEMA_METRIC_BOUNDS, mean_and_interval, paired_difference
 
 NAME = re.compile(r"(?P<strategy>.+)_s(?P<seed>\d+)_(?P<set>[a-z]+)$")
@@ -42,6 +45,7 @@ def per_seed_means(runs: list[Path]) -> tuple[dict, dict]:
         if m is None or not (run / "benchmark_results.csv").is_file():
             continue
         strategy, seed, map_set = m["strategy"], int(m["seed"]), m["set"]
+        own = own_policy(run, strategy)
         with open(run / "benchmark_results.csv") as f:
             rows = list(csv.DictReader(f))
         by_key: dict = defaultdict(lambda: defaultdict(list))
@@ -50,11 +54,20 @@ def per_seed_means(runs: list[Path]) -> tuple[dict, dict]:
                 if r[metric] not in ("", "nan"):  # e.g. the references have no gate rate
                     by_key[(r["policy"], int(r["num_agents"]))][metric].append(float(r[metric]))
         for (policy, n), values in by_key.items():
-            if policy == strategy:
+            if policy == own:
                 means[(map_set, n, strategy)][seed] = {k: sum(v) / len(v) for k, v in values.items()}
             else:
                 refs.setdefault((map_set, n, policy), values)
     return means, refs
+
+
+def own_policy(run: Path, label: str) -> str:
+    """The policy name of the run's own rows: the checkpoint's strategy recorded in the
+    summary (so a folder label such as ``gvnone`` can name a variant of ``none``)."""
+    summary = run / BENCHMARK_SUMMARY
+    if summary.is_file():
+        return json.loads(summary.read_text()).get("strategy", label)
+    return label
 
 
 def cell(values, metric: str) -> str:
