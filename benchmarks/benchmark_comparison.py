@@ -27,8 +27,10 @@ import re
 from collections import defaultdict
 from pathlib import Path
 
+from seed_pairs import paired_cells
+
 from ucmar.integrations.benchmark import BENCHMARK_SUMMARY
-from ucmar.metrics import POGEMA_METRIC_BOUNDS, mean_and_interval, paired_difference
+from ucmar.metrics import POGEMA_METRIC_BOUNDS, mean_and_interval
 
 NAME = re.compile(r"(?P<strategy>.+)_s(?P<seed>\d+)_(?P<set>[a-z]+)$")
 METRICS = ("ISR", "CSR", "SoC", "success_rate", "gate_rate")
@@ -117,16 +119,10 @@ def main() -> None:
             for s in strategies:
                 if s == a.baseline:
                     continue
-                seeds = means.get((map_set, n, s), {})
-                common = sorted(set(seeds) & set(base))
-                if not common:
-                    continue
-                parts = []
-                for m in a.diff_metrics:
-                    mean, low, high, excl = paired_difference(
-                        [seeds[k][m] for k in common], [base[k][m] for k in common])
-                    parts.append(f"{mean:+.3f} [{low:+.3f}, {high:+.3f}] | {excl}")
-                print(f"| {s} | {n} | {len(common)} | " + " | ".join(parts) + " |")
+                n_common, parts = paired_cells(means.get((map_set, n, s), {}), base,
+                                               a.diff_metrics)
+                if n_common:
+                    print(f"| {s} | {n} | {n_common} | " + " | ".join(parts) + " |")
 
 
 if __name__ == "__main__":

@@ -23,7 +23,9 @@ import re
 from collections import defaultdict
 from pathlib import Path
 
-from ucmar.metrics import METRICS, mean_and_interval, paired_difference
+from seed_pairs import paired_cells
+
+from ucmar.metrics import METRICS, mean_and_interval
 from ucmar.run_files import RESULTS_JSON
 
 NAME = re.compile(r"(?P<label>.+)_s(?P<seed>\d+)$")
@@ -68,15 +70,9 @@ def main() -> None:
     print("| label | seeds | " + " | ".join(a.diff_metrics) + " |")
     print("|---|---:|" + "---|" * len(a.diff_metrics))
     for label, seeds in sorted(table.items()):
-        common = sorted(set(seeds) & set(base))
-        if label == a.baseline or not common:
-            continue
-        parts = []
-        for metric in a.diff_metrics:
-            mean, low, high, excl = paired_difference(
-                [seeds[s][metric] for s in common], [base[s][metric] for s in common])
-            parts.append(f"{mean:+.3f} [{low:+.3f}, {high:+.3f}] {excl}")
-        print(f"| {label} | {len(common)} | " + " | ".join(parts) + " |")
+        n_common, parts = paired_cells(seeds, base, a.diff_metrics, sep=" ")
+        if label != a.baseline and n_common:
+            print(f"| {label} | {n_common} | " + " | ".join(parts) + " |")
 
 
 if __name__ == "__main__":
