@@ -136,5 +136,5 @@ def test_a_guided_policy_is_refused_saying_why(tmp_path):
     export_policy(parts, tmp_path / "policy.pt2")
     for name in ("policy.pt", "policy.pt2"):
         with pytest.raises(ValueError, match="reads 7-channel observations.*builds POGEMA's 3"
-                                             ".*static map"):
+                                             ".*does not compute the guidance"):
             PogemaAgent.load(tmp_path / name, greedy=True)

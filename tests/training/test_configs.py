@@ -41,9 +41,12 @@ def test_default_config_is_ucmar_on_random_with_8_agents():
 # presets that set up a task (not a strategy x family pair): what each must hold
 TASK_PRESETS = {
     **{f"learn_{fam}8": dict(comm="ucmar", family=fam, on_target="finish", max_steps=64,
-                             collision_system="priority") for fam in ("random", "mazes", "warehouse")},
+                             collision_system="priority", observation="pogema")
+       for fam in ("mazes", "warehouse")},
+    "learn_random8": dict(comm="ucmar", family="random", on_target="finish", max_steps=64,
+                          collision_system="priority", observation="guided"),
     "pogema_benchmark_random": dict(comm="ucmar", family="benchmark_random", on_target="nothing",
-                                    max_steps=128, collision_system="soft"),
+                                    max_steps=128, collision_system="soft", observation="pogema"),
 }
 
 
@@ -53,7 +56,8 @@ def test_every_experiment_preset_composes(preset):
     if preset in TASK_PRESETS:
         want = TASK_PRESETS[preset]
         got = dict(comm=cfg.comm.name, family=cfg.env.family, on_target=cfg.env.on_target,
-                   max_steps=cfg.env.max_steps, collision_system=cfg.env.collision_system)
+                   max_steps=cfg.env.max_steps, collision_system=cfg.env.collision_system,
+                   observation=cfg.env.observation)
         assert got == want
         assert cfg.algo.rollout_steps >= cfg.env.max_steps  # whole episodes per rollout
         return

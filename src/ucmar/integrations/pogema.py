@@ -21,8 +21,8 @@ Observations must be ``observation_type="MAPF"``: ucmar's neighbour selection ne
 agent's global position, which POGEMA gives only there (``global_xy``,
 ``global_target_xy``); other types are refused with :class:`ObservationTypeError`.
 A policy trained with ``env.observation=guided`` is refused on load: its 4 guidance
-channels are shortest-path directions on the whole static map, which POGEMA's
-observations do not carry.
+channels are shortest-path directions on the whole static map, which this adapter does
+not compute (it could, from ``MAPF``'s ``global_obstacles``; not built yet).
 
 Two exported files load: ``policy.pt2`` (:mod:`ucmar.integrations.export`; greedy actions
 only, torch alone) and ``policy.pt`` (the pickled TorchRL actor; greedy or sampled, and
@@ -98,9 +98,9 @@ class PogemaAgent:
             raise ValueError(
                 f"this policy reads {runner.in_channels}-channel observations (trained with "
                 f"env.observation=guided?), PogemaAgent builds POGEMA's {POGEMA_CHANNELS} "
-                "(obstacles, agents, goal): the guidance channels need the whole static map, "
-                "which POGEMA's observations do not carry; deploy a policy trained with "
-                "env.observation=pogema")
+                "(obstacles, agents, goal) and does not compute the guidance channels; "
+                "deploy a policy trained with env.observation=pogema, or evaluate this one "
+                "with python -m ucmar.evaluate benchmark=...")
         self._runner = runner
         self.greedy = greedy
         self.on_target = on_target
