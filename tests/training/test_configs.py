@@ -41,10 +41,8 @@ def test_default_config_is_ucmar_on_random_with_8_agents():
 # presets that set up a task (not a strategy x family pair): what each must hold
 TASK_PRESETS = {
     **{f"learn_{fam}8": dict(comm="ucmar", family=fam, on_target="finish", max_steps=64,
-                             collision_system="priority", observation="pogema")
-       for fam in ("mazes", "warehouse")},
-    "learn_random8": dict(comm="ucmar", family="random", on_target="finish", max_steps=64,
-                          collision_system="priority", observation="guided"),
+                             collision_system="priority", observation="guided")
+       for fam in ("random", "mazes", "warehouse")},
     "pogema_benchmark_random": dict(comm="ucmar", family="benchmark_random", on_target="nothing",
                                     max_steps=128, collision_system="soft", observation="pogema"),
 }
