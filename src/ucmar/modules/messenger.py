@@ -62,7 +62,7 @@ class AttentionMessenger(_Messenger):
     ``o_ij = clip(p_j - p_i, -c, c)`` per axis and two learned tables ``E^K``, ``E^V`` of
     ``(2c + 1)^2`` rows, ``k_ij = W_k msg_j + E^K[o_ij]`` and ``v_ij = W_v msg_j +
     E^V[o_ij]``, so ``alpha_ij`` and ``Msg_i`` can depend on where each neighbour is.
-    Computed without any ``(k, d)`` tensor per agent: ``q_i . E^K[o]`` for all ``o`` is one
+    The offset terms add no ``(k, d)`` tensor per agent: ``q_i . E^K[o]`` for all ``o`` is one
     ``(N, (2c+1)^2)`` product, and ``sum_j alpha_ij E^V[o_ij]`` is the weights binned by
     offset times ``E^V``.
 
