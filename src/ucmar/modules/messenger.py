@@ -124,14 +124,10 @@ class AttentionMessenger(_Messenger):
         """Row of ``E^K``/``E^V`` for each slot: int64 ``(*B, N, k)``, the offset
         ``o = clip(p_j - p_i, -c, c)`` of slot ``j`` as ``(o_row + c) (2c + 1) + o_col + c``."""
         c = self.relative_position
-        n = position.shape[-2]
-        index = 0
-        for axis in range(2):
-            coord = position[..., axis].long()  # (*B, N)
-            sender = coord.unsqueeze(-2).expand(*coord.shape[:-1], n, n).gather(-1, neighbours)
-            offset = (sender - coord.unsqueeze(-1)).clamp(-c, c) + c  # (*B, N, k) in [0, 2c]
-            index = index * (2 * c + 1) + offset
-        return index
+        position = position.long()
+        sender = gather_agents(position, neighbours)  # (*B, N, k, 2)
+        offset = (sender - position.unsqueeze(-2)).clamp(-c, c) + c  # in [0, 2c]
+        return offset[..., 0] * (2 * c + 1) + offset[..., 1]
 
     def attend(
         self,
@@ -153,7 +149,7 @@ class AttentionMessenger(_Messenger):
         query = self.w_q(z_obs)
         key, value = self.w_k(draft), self.w_v(draft)
         scale = 1.0 / math.sqrt(self.d_k)
-        offset_scores = offsets = None
+        offset_scores, offsets = 0.0, None  # q_i . E^K[o_ij], 0 without relative positions
         if self.relative_position is not None:
             if position is None:
                 raise ValueError("relative_position needs the agents' positions")
@@ -164,9 +160,7 @@ class AttentionMessenger(_Messenger):
         # path that is valid, and linear in cost, at every N
         if not traced() and z_obs.shape[-2] <= DENSE_MAX_AGENTS:  # no guard on a traced N
             all_scores = query @ key.transpose(-1, -2)  # (*B, N, N)
-            scores = all_scores.gather(-1, neighbours)
-            if offset_scores is not None:
-                scores = scores + offset_scores
+            scores = all_scores.gather(-1, neighbours) + offset_scores
             alpha = masked_softmax(scores * scale, mask)
             # scatter_add: a padding slot repeating a real neighbour's index adds its 0 weight
             weights = torch.zeros_like(all_scores).scatter_add_(-1, neighbours, alpha)
@@ -175,9 +169,7 @@ class AttentionMessenger(_Messenger):
             key_nb, value_nb = gather_agents(torch.cat([key, value], dim=-1), neighbours).split(
                 [self.d_k, value.shape[-1]], dim=-1
             )  # (*B, N, k, d_k), (*B, N, k, d_msg)
-            scores = (key_nb * query.unsqueeze(-2)).sum(-1)
-            if offset_scores is not None:
-                scores = scores + offset_scores
+            scores = (key_nb * query.unsqueeze(-2)).sum(-1) + offset_scores
             alpha = masked_softmax(scores * scale, mask)
             message = (alpha.unsqueeze(-1) * value_nb).sum(-2)
         if offsets is not None:  # + sum_j alpha_ij E^V[o_ij]: the weights binned by offset
