@@ -39,6 +39,7 @@ TEACHER_TARGETS = ("binary", "soft", "action_flip")
 RECURRENT_CELLS = ("gru", "lstm")
 ENCODERS = ("cnn", "mlp")
 PRECISIONS = ("fp32", "bf16")
+SCHEDULES = ("constant", "linear")  # ucmar.training.schedules
 # observation name -> channels C of its (C, S, S) view: the paper's 3 (obstacles, agents,
 # goal), or those plus 4 guidance channels (one per move; ucmar.envs.pogema)
 OBSERVATION_CHANNELS = {"pogema": 3, "guided": 7}
@@ -150,6 +151,7 @@ class AlgoConfig:
     # one-step backpropagation of before; longer than rollout_steps = the whole rollout
     bptt_length: int = 16
     lr: float = 3e-4
+    lr_schedule: str = "constant"  # constant | linear (to 0 at the end of the run)
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_epsilon: float = 0.2
@@ -159,6 +161,7 @@ class AlgoConfig:
     beta_g: float = 1.0  # gate (teacher) loss weight
     beta_c: float = 0.0  # communication regulariser weight (Eq. 38)
     beta_e: float = 0.01  # entropy bonus weight
+    entropy_schedule: str = "constant"  # constant | linear: beta_e decays to 0 over the run
     comm_penalty: float = 0.0  # lambda of Eq. 12, per open gate per agent-step
     # quantile Huber threshold, in return units; small, so that the heads learn quantiles
     # (kappa = 1 with returns of order 1 keeps the loss quadratic: expectiles, biased mean)
@@ -214,6 +217,8 @@ CHOICES = {
     "model.recurrent": (None, *RECURRENT_CELLS),
     "model.encoder": ENCODERS,
     "algo.precision": PRECISIONS,
+    "algo.lr_schedule": SCHEDULES,
+    "algo.entropy_schedule": SCHEDULES,
     "algo.compile": (False, True),
     "logger.backend": LOGGER_BACKENDS,
     "logger.mode": LOGGER_MODES,

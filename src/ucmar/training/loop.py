@@ -41,6 +41,7 @@ from ucmar.training.checkpoint import (
 )
 from ucmar.training.divergence import DivergenceReport
 from ucmar.training.logging import RunLogger, check_backend
+from ucmar.training.schedules import schedule_factor
 
 
 class NonFiniteLossError(DivergedError):
@@ -130,7 +131,15 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
             message_row = message_statistics(batch, policy.parts.head.logits,
                                              policy.parts.fusion.fuse, eps=cfg.comm.teacher.eps,
                                              teacher=policy.teacher)
-            message_row["beta_g"] = loss_fn.set_frames(iteration * frames_per_batch)
+            # --- this iteration's weights: beta_g (half-life), the learning rate and beta_e
+            # (algo.lr_schedule, algo.entropy_schedule; constant by default)
+            lr = algo.lr * schedule_factor(algo.lr_schedule, iteration, iterations)
+            for group in optimiser.param_groups:
+                group["lr"] = lr
+            beta_e = algo.beta_e * schedule_factor(algo.entropy_schedule, iteration, iterations)
+            loss_fn.entropy_coeff.fill_(beta_e)
+            weights_row = {"beta_g": loss_fn.set_frames(iteration * frames_per_batch),
+                           "lr": lr, "beta_e": beta_e}
             with torch.no_grad():
                 loss_fn.value_estimator(batch)
 
@@ -168,6 +177,7 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
                    "agent_steps": frames * cfg.env.num_agents}
             row.update(rollout_stats(batch))
             row.update(message_row)
+            row.update(weights_row)
             row.update({k: v / updates for k, v in sums.items()})
             elapsed = time.perf_counter() - t0
             row.update(fps=frames_per_batch / elapsed, collect_s=t_collect, iteration_s=elapsed)
