@@ -23,11 +23,12 @@ def instance(seed=4):
     return generate("random", N, seed=seed, size=8, density=0.15)
 
 
-def ucmar_actions(actor_path, inst, on_target, collision_system, core=None):
+def ucmar_actions(actor_path, inst, on_target, collision_system, core=None,
+                  observation="pogema"):
     """(T, N) greedy actions of ucmar's evaluation path (env + pickled actor)."""
     env = PogemaEnv("random", N, size=8, max_steps=T, on_target=on_target,
                     collision_system=collision_system, obs_radius=R, batch_size=1,
-                    split="eval", density=0.15)
+                    split="eval", density=0.15, observation=observation)
     env.core.fix_instances([inst])
     env = with_policy_transforms(env, core)
     actor = torch.load(actor_path, weights_only=False)
@@ -129,12 +130,65 @@ def test_sampled_actions_from_policy_pt_are_reproducible_under_a_seed(exported):
     assert np.array_equal(a, b) and set(np.unique(a)) <= set(range(5))
 
 
-def test_a_guided_policy_is_refused_saying_why(tmp_path):
-    parts = tiny_parts("none", in_channels=7)  # env.observation=guided: 3 + 4 guidance
+@pytest.fixture(scope="module")
+def guided(tmp_path_factory):
+    """A tiny ucmar actor trained on env.observation=guided (3 + 4 guidance channels)."""
+    root = tmp_path_factory.mktemp("guided")
+    parts = tiny_parts("ucmar", in_channels=7)
+    with hard_gates(parts.gate):
+        torch.save(parts.actor, root / "policy.pt")
+    export_policy(parts, root / "policy.pt2")
+    return root
+
+
+@pytest.mark.parametrize("file", ["policy.pt2", "policy.pt"])
+@pytest.mark.parametrize("on_target", ["nothing", "finish"])
+def test_guided_policy_takes_the_actions_of_ucmar_evaluation(guided, file, on_target):
+    insts = [instance(seed) for seed in (4, 5)]  # a second episode: other map, other goals
+    agent = PogemaAgent.load(guided / file, greedy=True, on_target=on_target)
+    for inst in insts:
+        want = ucmar_actions(guided / "policy.pt", inst, on_target, "priority",
+                             observation="guided")
+        got = pogema_actions(agent, inst, on_target, "priority")
+        assert got.shape == want.shape and len(got) >= 2
+        if on_target == "nothing":
+            assert np.array_equal(got, want)
+        else:  # finished agents' actions are ignored: compare the first step, all active
+            assert np.array_equal(got[0], want[0])
+
+
+def test_guidance_views_from_mapf_observations_by_hand(guided):
+    # a 3x5 room with a wall in the middle row; agent at (0, 0), goal at (2, 4): both ways
+    # round the wall are 6 moves, so from the start "down" and "right" lead nearer
+    grid = ".....\n.###.\n....."
+    env = pogema_v0(GridConfig(map=grid, agents_xy=[[0, 0]], targets_xy=[[2, 4]],
+                               obs_radius=1, max_episode_steps=8, observation_type="MAPF",
+                               seed=0))
+    obs, _ = env.reset()
+    agent = PogemaAgent.load(guided / "policy.pt", greedy=True)
+    views = agent._guidance(obs)  # (1, 4, 3, 3): up, down, left, right
+    assert views.shape == (1, 4, 3, 3)
+    assert views[0, :, 1, 1].tolist() == [0, 1, 0, 1]  # the agent's cell
+    assert views[0, :, 1, 2].tolist() == [0, 0, 0, 1]  # (0, 1): distance 5, right gives 4
+    assert views[0, :, 2, 1].tolist() == [0, 1, 0, 0]  # (1, 0): 5 moves, down gives 4
+    assert views[0, :, 2, 2].tolist() == [0, 0, 0, 0]  # (1, 1): a wall
+    assert not views[0, :, 0].any()  # the row above the map: outside, no guidance
+
+
+def test_a_policy_of_other_channels_is_refused_saying_why(tmp_path):
+    parts = tiny_parts("none", in_channels=5)
     with hard_gates(parts.gate):
         torch.save(parts.actor, tmp_path / "policy.pt")
-    export_policy(parts, tmp_path / "policy.pt2")
-    for name in ("policy.pt", "policy.pt2"):
-        with pytest.raises(ValueError, match="reads 7-channel observations.*builds POGEMA's 3"
-                                             ".*does not compute the guidance"):
-            PogemaAgent.load(tmp_path / name, greedy=True)
+    with pytest.raises(ValueError, match="reads 5-channel observations.*POGEMA's 3.*"
+                                         "guidance channels \\(7"):
+        PogemaAgent.load(tmp_path / "policy.pt", greedy=True)
+
+
+def test_a_guided_policy_needs_the_global_obstacles(guided):
+    agent = PogemaAgent.load(guided / "policy.pt", greedy=True)
+    obs, _ = pogema_v0(GridConfig(**instance().to_pogema_kwargs(), obs_radius=R, seed=0,
+                                  observation_type="MAPF")).reset()
+    for o in obs:
+        del o["global_obstacles"]
+    with pytest.raises(ObservationTypeError, match="global_obstacles"):
+        agent.act(obs)

@@ -58,7 +58,7 @@ from ucmar.analysis.report import md_table, write_markdown
 from ucmar.checkpoint_evaluation import load_for_evaluation
 from ucmar.cli import ArgumentParser
 from ucmar.envs.factory import make_env_from_config, with_policy_transforms
-from ucmar.envs.maps import bfs_distances
+from ucmar.envs.guidance import goal_distances
 from ucmar.evaluation import AStarPolicy
 from ucmar.modules import hard_gates
 from ucmar.view_planner import ViewAStarPolicy
@@ -68,7 +68,6 @@ CLASSES = ("goal_never_in_view", "oscillating", "blocked", "too_slow", "other")
 HORIZONS = (64, 128, 256)
 WINDOW = 16
 VIEW_EXPLORE = 0.1  # the second information-limited reference: 10% random actions
-_UNREACHABLE = 10**6
 
 
 @dataclass
@@ -91,8 +90,7 @@ class Episode:
 
     def distances(self) -> np.ndarray:
         """``(N, H, W)`` shortest-path distance of every cell to each agent's goal."""
-        d = bfs_distances(self.obstacles, self.goals)
-        return np.where(d < 0, _UNREACHABLE, d)
+        return goal_distances(self.obstacles, self.goals)
 
 
 # --------------------------------------------------------------------------- classes

@@ -24,10 +24,9 @@ Keys (see :mod:`ucmar.keys`; ``B`` is the env batch, ``N`` agents, ``S = 2R+1``)
     ("agents", "done" | "terminated" | "truncated")   bool (B, N, 1)
     "done" | "terminated" | "truncated"               bool (B, 1)
 
-Guidance (``observation="guided"``, as in DHC and DCC; not in the paper): channel
-``3 + m`` for the moves ``m`` = up, down, left, right is 1 at a view cell when that move,
-made from that cell, enters a free cell nearer to the agent's own goal by the shortest
-path on the static map (other agents ignored), else 0 (also off the map and on walls).
+Guidance (``observation="guided"``, as in DHC and DCC; not in the paper): channels 3-6
+are the 4 guidance channels of :mod:`ucmar.envs.guidance` (per move up, down, left, right:
+does it bring the agent nearer to its goal on the static map), seen through the view.
 
 A collision is a move into a free cell that the collision system refused because of
 another agent (the cell is held or also entered, or the two agents swap); a move into a
@@ -57,14 +56,12 @@ from ucmar.config import (
     ON_TARGET,
     RewardConfig,
 )
-from ucmar.envs.maps import MAP_FAMILIES, MapInstance, bfs_distances, generate
+from ucmar.envs.guidance import FAR, GUIDANCE_CHANNELS, goal_distances, guidance
+from ucmar.envs.maps import MAP_FAMILIES, MapInstance, generate
 
 MOVES = np.array(GridConfig().MOVES, dtype=np.int64)  # (5, 2): wait, up, down, left, right
-# one per move: up, down, left, right
-GUIDANCE_CHANNELS = OBSERVATION_CHANNELS["guided"] - OBSERVATION_CHANNELS["pogema"]
 SPLITS = ("train", "eval")
 _SPLIT_OFFSET = {"train": 0, "eval": 2**31}
-_UNREACHABLE = 10**6
 
 
 def episode_seed(seed: int, split: str, slot: int, episode: int) -> int:
@@ -207,8 +204,7 @@ class PogemaBatch:
         self._active[b] = True
         self._steps[b] = 0
         if self._dist is not None:
-            d = bfs_distances(grid.obstacles > 0, self._goal[b])
-            self._dist[b] = np.where(d < 0, _UNREACHABLE, d)
+            self._dist[b] = goal_distances(grid.obstacles, self._goal[b])
         if self._guide is not None:
             self._guide[b] = guidance(self._dist[b])
 
@@ -278,7 +274,7 @@ class PogemaBatch:
             d0 = self._dist[b, a, pos_before[..., 0], pos_before[..., 1]]
             d1 = self._dist[b, a, self._pos[..., 0], self._pos[..., 1]]
             gamma = 1.0 if cfg.gamma is None else cfg.gamma  # null here: undiscounted
-            reachable = (d0 < _UNREACHABLE) & (d1 < _UNREACHABLE)
+            reachable = (d0 < FAR) & (d1 < FAR)
             potential = cfg.shaping * (d0 - gamma * d1)  # gamma Phi(s') - Phi(s), Phi = -shaping d
             r = r + np.where(reachable, potential, 0.0).astype(np.float32)
         r = (r - cfg.step_cost) * active_before
@@ -448,19 +444,6 @@ class PogemaEnv(EnvBase):
 
     def describe(self) -> dict:
         return self.core.describe()
-
-
-def guidance(dist: np.ndarray) -> np.ndarray:
-    """``(N, H, W, 4)`` float32 from shortest-path distances ``(N, H, W)`` (``_UNREACHABLE``
-    on walls): 1 where the move up/down/left/right from that cell enters a cell nearer to
-    the goal. Cells beyond the array's edge count as unreachable."""
-    out = np.zeros((*dist.shape, GUIDANCE_CHANNELS), dtype=np.float32)
-    padded = np.pad(dist, ((0, 0), (1, 1), (1, 1)), constant_values=_UNREACHABLE)
-    h, w = dist.shape[1:]
-    for m, (dr, dc) in enumerate(MOVES[1:]):
-        neighbour = padded[:, 1 + dr: 1 + dr + h, 1 + dc: 1 + dc + w]
-        out[..., m] = (dist < _UNREACHABLE) & (neighbour < dist)
-    return out
 
 
 def _validate(family, num_agents, size, max_steps, on_target, collision_system, obs_radius,

@@ -20,9 +20,10 @@ ucmar). A hand-written loop::
 Observations must be ``observation_type="MAPF"``: ucmar's neighbour selection needs every
 agent's global position, which POGEMA gives only there (``global_xy``,
 ``global_target_xy``); other types are refused with :class:`ObservationTypeError`.
-A policy trained with ``env.observation=guided`` is refused on load: its 4 guidance
-channels are shortest-path directions on the whole static map, which this adapter does
-not compute (it could, from ``MAPF``'s ``global_obstacles``; not built yet).
+A policy trained with ``env.observation=guided`` gets its 4 guidance channels
+(:mod:`ucmar.envs.guidance`: shortest-path directions on the whole static map) built from
+``MAPF``'s ``global_obstacles`` and ``global_target_xy``, once per episode (when the map or
+the goals change).
 
 Two exported files load: ``policy.pt2`` (:mod:`ucmar.integrations.export`; greedy actions
 only, torch alone) and ``policy.pt`` (the pickled TorchRL actor; greedy or sampled, and
@@ -39,10 +40,12 @@ import numpy as np
 import torch
 
 from ucmar.config import OBSERVATION_CHANNELS
+from ucmar.envs.guidance import goal_distances, guidance, guidance_views
 from ucmar.integrations.export import EXPORT_FILE, META_FILE
 
 ON_TARGET = ("nothing", "finish")
 POGEMA_CHANNELS = OBSERVATION_CHANNELS["pogema"]  # what observations_to_arrays builds
+GUIDED_CHANNELS = OBSERVATION_CHANNELS["guided"]  # those plus the guidance channels
 _MAPF_KEYS = ("obstacles", "agents", "global_xy", "global_target_xy")
 
 
@@ -94,14 +97,14 @@ class PogemaAgent:
         if on_target not in ON_TARGET:
             raise ValueError(f"on_target={on_target!r} is not valid; expected one of "
                              f"{list(ON_TARGET)}")
-        if runner.in_channels != POGEMA_CHANNELS:
+        if runner.in_channels not in (POGEMA_CHANNELS, GUIDED_CHANNELS):
             raise ValueError(
-                f"this policy reads {runner.in_channels}-channel observations (trained with "
-                f"env.observation=guided?), PogemaAgent builds POGEMA's {POGEMA_CHANNELS} "
-                "(obstacles, agents, goal) and does not compute the guidance channels; "
-                "deploy a policy trained with env.observation=pogema, or evaluate this one "
-                "with python -m ucmar.evaluate benchmark=...")
+                f"this policy reads {runner.in_channels}-channel observations; PogemaAgent "
+                f"builds POGEMA's {POGEMA_CHANNELS} (obstacles, agents, goal) or those plus "
+                f"the guidance channels ({GUIDED_CHANNELS}, env.observation=guided)")
         self._runner = runner
+        self.guided = runner.in_channels == GUIDED_CHANNELS
+        self._guide: tuple[bytes, np.ndarray] | None = None  # (map and goals, grids)
         self.greedy = greedy
         self.on_target = on_target
         self.last_gate: np.ndarray | None = None  # (N,) hard gate of the last act()
@@ -128,6 +131,8 @@ class PogemaAgent:
     def act(self, observations) -> list[int]:
         """One action (0 wait, 1 up, 2 down, 3 left, 4 right) per agent."""
         obs, position, goal = observations_to_arrays(observations)
+        if self.guided:
+            obs = np.concatenate([obs, self._guidance(observations)], axis=1)
         if self.on_target == "finish":
             active = ~(position == goal).all(-1)
         else:
@@ -140,6 +145,23 @@ class PogemaAgent:
     def reset_states(self) -> None:
         """Forget the recurrent state (if any): call it before every episode."""
         self._runner.reset()
+        self._guide = None
+
+    def _guidance(self, observations) -> np.ndarray:
+        """``(N, 4, S, S)`` guidance views, from the episode's grids (rebuilt when the map
+        or the goals differ from the last call's)."""
+        if "global_obstacles" not in observations[0]:
+            raise ObservationTypeError(
+                "a guided policy needs MAPF observations with 'global_obstacles' (the "
+                "static map its guidance channels are computed on)")
+        obstacles = np.asarray(observations[0]["global_obstacles"])
+        goals = np.array([o["global_target_xy"] for o in observations], dtype=np.int64)
+        key = obstacles.tobytes() + goals.tobytes()
+        if self._guide is None or self._guide[0] != key:  # POGEMA's padded coordinates
+            self._guide = (key, guidance(goal_distances(obstacles, goals)))
+        positions = np.array([o["global_xy"] for o in observations], dtype=np.int64)
+        radius = (np.asarray(observations[0]["obstacles"]).shape[-1] - 1) // 2
+        return guidance_views(self._guide[1], positions, radius)
 
 
 class _ProgramRunner:

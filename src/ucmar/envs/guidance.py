@@ -1,0 +1,53 @@
+"""The guidance channels of ``env.observation=guided`` (as in DHC and DCC; not in the paper).
+
+Channel ``m`` for the moves ``m`` = up, down, left, right is 1 at a cell when that move,
+made from that cell, enters a free cell nearer to the agent's own goal by the shortest path
+on the static map (other agents ignored), else 0 (also off the map and on walls).
+
+numpy only: ucmar's env (:mod:`ucmar.envs.pogema`) builds its views from these grids, and
+:class:`ucmar.integrations.pogema.PogemaAgent` builds the same views from POGEMA's ``MAPF``
+observations.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from pogema.grid_config import GridConfig
+
+from ucmar.config import OBSERVATION_CHANNELS
+from ucmar.envs.maps import bfs_distances
+
+GUIDANCE_CHANNELS = OBSERVATION_CHANNELS["guided"] - OBSERVATION_CHANNELS["pogema"]
+FAR = 10**6  # the distance of walls and of cells that cannot reach the goal
+_STEPS = np.array(GridConfig().MOVES[1:], dtype=np.int64)  # (4, 2): up, down, left, right
+
+
+def goal_distances(obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """``(N, H, W)`` int64 shortest-path moves from every cell to each of the ``N`` goals
+    ``(N, 2)`` on the grid ``obstacles`` ``(H, W)`` (nonzero = wall); :data:`FAR` on walls
+    and where the goal cannot be reached."""
+    return bfs_distances(np.asarray(obstacles) > 0, goals, unreachable=FAR).astype(np.int64)
+
+
+def guidance(dist: np.ndarray) -> np.ndarray:
+    """``(N, H, W, 4)`` float32 from shortest-path distances ``(N, H, W)`` (:data:`FAR` on
+    walls): 1 where the move up/down/left/right from that cell enters a cell nearer to the
+    goal. Cells beyond the array's edge count as unreachable."""
+    out = np.zeros((*dist.shape, GUIDANCE_CHANNELS), dtype=np.float32)
+    padded = np.pad(dist, ((0, 0), (1, 1), (1, 1)), constant_values=FAR)
+    h, w = dist.shape[1:]
+    for m, (dr, dc) in enumerate(_STEPS):
+        neighbour = padded[:, 1 + dr: 1 + dr + h, 1 + dc: 1 + dc + w]
+        out[..., m] = (dist < FAR) & (neighbour < dist)
+    return out
+
+
+def guidance_views(guide: np.ndarray, positions: np.ndarray, obs_radius: int) -> np.ndarray:
+    """``(N, 4, S, S)``: agent ``i``'s ``S = 2R + 1`` window of its own grid ``guide[i]``
+    ``(N, H, W, 4)``, centred on ``positions[i]`` ``(N, 2)``. The grids are padded by at
+    least ``R`` cells (POGEMA's padded coordinates), so every window lies inside them."""
+    s = 2 * obs_radius + 1
+    windows = sliding_window_view(guide, (s, s), axis=(1, 2))  # (N, H', W', 4, S, S)
+    x, y = positions[:, 0] - obs_radius, positions[:, 1] - obs_radius
+    return windows[np.arange(len(positions)), x, y]
