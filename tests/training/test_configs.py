@@ -44,7 +44,7 @@ TASK_PRESETS = {
                              collision_system="priority", observation="guided")
        for fam in ("random", "mazes", "warehouse")},
     "pogema_benchmark_random": dict(comm="ucmar", family="benchmark_random", on_target="nothing",
-                                    max_steps=128, collision_system="soft", observation="pogema"),
+                                    max_steps=128, collision_system="soft", observation="guided"),
 }
 
 

@@ -6,10 +6,14 @@
 # 21x21; ucmar.envs.maps.benchmark_ranges), 32 agents (the policy is shared by all agents,
 # so it runs at any count: evaluate at 8, 32 and 64 with env.num_agents=...).
 # ucmar is the strategy; comm=none and the others override it. bf16 autocast of the
-# encoder (the AMX path, docs/performance.md).
+# encoder (the AMX path, docs/performance.md). The guidance channels (env.observation=guided,
+# DHC/DCC's, which the benchmark's learned methods use too) lift CSR at 8 agents from 0.34
+# to 0.90 (docs/results.md); env.observation=pogema gives back the paper's observation.
+# PogemaAgent builds the channels inside plain pogema_v0 (docs/deployment.md).
 defaults:
   - override /comm: ucmar
 env:
+  observation: guided
   family: benchmark_random
   size: null
   num_agents: 32
