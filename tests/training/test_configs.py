@@ -40,9 +40,9 @@ def test_default_config_is_ucmar_on_random_with_8_agents():
 
 # presets that set up a task (not a strategy x family pair): what each must hold
 TASK_PRESETS = {
-    **{f"learn_{fam}8": dict(comm="ucmar", family=fam, on_target="finish", max_steps=64,
+    **{f"learn_{fam}8": dict(comm="ucmar", family=fam, on_target="finish", max_steps=steps,
                              collision_system="priority", observation="guided")
-       for fam in ("random", "mazes", "warehouse")},
+       for fam, steps in (("random", 64), ("mazes", 128), ("warehouse", 64))},
     "pogema_benchmark_random": dict(comm="ucmar", family="benchmark_random", on_target="nothing",
                                     max_steps=128, collision_system="soft", observation="guided"),
 }

@@ -2,14 +2,20 @@
 # Issue 11's learning budget on mazes with 8 agents (the family's preset env, conf/env/mazes.yaml):
 # 600k frames (4.8M agent-steps) with bf16 autocast of the encoder and the guidance
 # channels (env.observation=guided, DHC/DCC's; the paper's observation is
-# env.observation=pogema), sized to stay under 60 minutes of this 2-core machine with one
-# thread. ucmar is the strategy; comm=none and the others override it.
+# env.observation=pogema), about 15-20 minutes per run on this 2-core machine with one thread.
+# Episodes of 128 steps (the family's 64 bind even for A*, which reaches SR 0.64 at 64
+# steps and 0.76 at 128 on the same instances), collected whole: 8 envs x 128 steps, the
+# same 1024 frames per iteration as the other presets.
+# ucmar is the strategy; comm=none and the others override it.
 # What this budget reaches, and which targets it meets or misses: docs/results.md.
 defaults:
   - override /env: mazes
   - override /comm: ucmar
 env:
   observation: guided
+  max_steps: 128
 algo:
   total_frames: 600000
+  num_envs: 8
+  rollout_steps: 128
   precision: bf16
