@@ -1,0 +1,95 @@
+"""Does a trained policy use its messages? Its held-out success with messages on and off.
+
+For each run folder, the final ``checkpoint.pt`` is evaluated twice on the same held-out
+instances of its own env (the eval split, the run's ``eval.seed``, sampled actions):
+once as trained, once with every receiver's gate held closed (``gate_weight = 0`` after
+the gate, so ``z_fuse = Fuse(z_obs, 0) = z_obs``: the policy acts on its own view alone).
+A policy that has learned to rely on its messages loses success without them; one that
+ignores them does not. Prints SR and ES both ways and the difference, paired by episode
+(the same instance, 95% Student-t interval over episodes). With the run's own episode
+count and ``eval.num_envs`` (the defaults) and its ``algo.precision``, "on" repeats the
+run's ``results.json``.
+
+    python benchmarks/message_ablation.py --runs runs/gv_always_s* [--episodes 64]
+"""
+
+from __future__ import annotations
+
+import argparse
+from contextlib import contextmanager
+from pathlib import Path
+
+import torch
+
+from ucmar import keys
+from ucmar.checkpoint_evaluation import load_for_evaluation
+from ucmar.evaluation import evaluate_policy
+from ucmar.metrics import paired_difference
+from ucmar.training.checkpoint import CHECKPOINT_NAME
+
+SHOWN = ("success_rate", "episode_success")
+
+
+@contextmanager
+def gates_closed(gate):
+    """Every gate output ``gate_weight`` set to 0 after ``gate`` runs (no message fused)."""
+    forward = gate.forward
+
+    def closed(tensordict):
+        tensordict = forward(tensordict)
+        weight = tensordict.get(keys.GATE_WEIGHT)
+        tensordict.set(keys.GATE_WEIGHT, torch.zeros_like(weight))
+        return tensordict
+
+    gate.forward = closed
+    try:
+        yield
+    finally:
+        gate.forward = forward
+
+
+def ablate(run: Path, episodes: int, num_envs: int | None = None
+           ) -> dict[str, dict[str, torch.Tensor]]:
+    """``{"on": per-episode metrics, "off": ...}`` of ``run``'s checkpoint; ``num_envs``
+    None = the run's ``eval.num_envs`` (with its episodes, the instances and sampled
+    actions of its ``results.json``)."""
+    _, trained, env_cfg, policy = load_for_evaluation(run / CHECKPOINT_NAME, episodes=episodes)
+    num_envs = trained.eval.num_envs if num_envs is None else num_envs
+    policy.parts.encoder.set_compute(trained.algo.precision)  # as the run's own evaluation
+    extra = {"core": policy.parts.core} if policy.parts.core is not None else {}
+    kwargs = dict(episodes=episodes, num_envs=num_envs, seed=trained.eval.seed,
+                  hard_gate=policy.parts.gate, **extra)
+    out = {"on": evaluate_policy(policy.actor, env_cfg, **kwargs).episodes}
+    with gates_closed(policy.parts.gate):
+        out["off"] = evaluate_policy(policy.actor, env_cfg, **kwargs).episodes
+    return out
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", nargs="+", required=True, type=Path)
+    parser.add_argument("--episodes", type=int, default=64)
+    parser.add_argument("--num-envs", type=int, default=None,
+                        help="instances stepped together (default: the run's eval.num_envs)")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    header = ["run"] + [f"{m} {w}" for m in SHOWN for w in ("on", "off", "off - on")]
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    for run in args.runs:
+        res = ablate(run, args.episodes, args.num_envs)
+        cells = [run.name]
+        for m in SHOWN:
+            on, off = res["on"][m].tolist(), res["off"][m].tolist()
+            mean, low, high, excl = paired_difference(off, on)
+            cells += [f"{sum(on) / len(on):.3f}", f"{sum(off) / len(off):.3f}",
+                      f"{mean:+.3f} [{low:+.3f}, {high:+.3f}] {excl}"]
+        print("| " + " | ".join(cells) + " |", flush=True)
+    print(f"\n{args.episodes} held-out episodes per run (the eval split at the run's "
+          "eval.seed, sampled actions); 'off - on' paired by episode, 95% interval; "
+          "'yes': the interval excludes 0")
+
+
+if __name__ == "__main__":
+    main()
