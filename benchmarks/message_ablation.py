@@ -10,7 +10,11 @@ ignores them does not. Prints SR and ES both ways and the difference, paired by 
 count and ``eval.num_envs`` (the defaults) and its ``algo.precision``, "on" repeats the
 run's ``results.json``.
 
-    python benchmarks/message_ablation.py --runs runs/gv_always_s* [--episodes 64]
+    python benchmarks/message_ablation.py --runs runs/gv_always_s* [--episodes 64] \
+        [--temperature 1.0]
+
+``--temperature T`` samples both ways from ``softmax(logits / T)`` (T > 1: more random
+actions), to see how much of a difference is the policy's randomness.
 """
 
 from __future__ import annotations
@@ -48,7 +52,24 @@ def gates_closed(gate):
         gate.forward = forward
 
 
-def ablate(run: Path, episodes: int, num_envs: int | None = None
+@contextmanager
+def temperature(head, t: float):
+    """The policy head's ``logits`` divided by ``t`` (sampling from ``softmax(l / t)``)."""
+    forward = head.forward
+
+    def scaled(tensordict):
+        tensordict = forward(tensordict)
+        tensordict.set(keys.LOGITS, tensordict.get(keys.LOGITS) / t)
+        return tensordict
+
+    head.forward = scaled
+    try:
+        yield
+    finally:
+        head.forward = forward
+
+
+def ablate(run: Path, episodes: int, num_envs: int | None = None, t: float = 1.0
            ) -> dict[str, dict[str, torch.Tensor]]:
     """``{"on": per-episode metrics, "off": ...}`` of ``run``'s checkpoint; ``num_envs``
     None = the run's ``eval.num_envs`` (with its episodes, the instances and sampled
@@ -59,9 +80,10 @@ def ablate(run: Path, episodes: int, num_envs: int | None = None
     extra = {"core": policy.parts.core} if policy.parts.core is not None else {}
     kwargs = dict(episodes=episodes, num_envs=num_envs, seed=trained.eval.seed,
                   hard_gate=policy.parts.gate, **extra)
-    out = {"on": evaluate_policy(policy.actor, env_cfg, **kwargs).episodes}
-    with gates_closed(policy.parts.gate):
-        out["off"] = evaluate_policy(policy.actor, env_cfg, **kwargs).episodes
+    with temperature(policy.parts.head, t):
+        out = {"on": evaluate_policy(policy.actor, env_cfg, **kwargs).episodes}
+        with gates_closed(policy.parts.gate):
+            out["off"] = evaluate_policy(policy.actor, env_cfg, **kwargs).episodes
     return out
 
 
@@ -72,13 +94,14 @@ def main(argv=None) -> None:
     parser.add_argument("--num-envs", type=int, default=None,
                         help="instances stepped together (default: the run's eval.num_envs)")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--temperature", type=float, default=1.0)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     header = ["run"] + [f"{m} {w}" for m in SHOWN for w in ("on", "off", "off - on")]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for run in args.runs:
-        res = ablate(run, args.episodes, args.num_envs)
+        res = ablate(run, args.episodes, args.num_envs, args.temperature)
         cells = [run.name]
         for m in SHOWN:
             on, off = res["on"][m].tolist(), res["off"][m].tolist()
@@ -87,7 +110,8 @@ def main(argv=None) -> None:
                       f"{mean:+.3f} [{low:+.3f}, {high:+.3f}] {excl}"]
         print("| " + " | ".join(cells) + " |", flush=True)
     print(f"\n{args.episodes} held-out episodes per run (the eval split at the run's "
-          "eval.seed, sampled actions); 'off - on' paired by episode, 95% interval; "
+          f"eval.seed, actions sampled at temperature {args.temperature}); 'off - on' "
+          "paired by episode, 95% interval; "
           "'yes': the interval excludes 0")
 
 

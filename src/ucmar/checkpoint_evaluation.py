@@ -113,7 +113,8 @@ def _as_env_config(env) -> EnvConfig:
 
 
 def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = None,
-                        episodes: int = 32, num_envs: int = 8, seed: int | None = None):
+                        episodes: int = 32, num_envs: int = 8, seed: int | None = None,
+                        temperature: float = EvalConfig.temperature):
     """Load and check everything before any evaluation work.
 
     Returns ``(checkpoint, trained config, env config to evaluate on, policy)``; raises
@@ -139,7 +140,7 @@ def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = 
     # the requested values, checked as the training pipeline checks its own
     probe = replace(trained, env=env_cfg,
                     eval=EvalConfig(episodes=episodes, num_envs=num_envs,
-                                    seed=0 if seed is None else seed))
+                                    seed=0 if seed is None else seed, temperature=temperature))
     validate(probe, training=False)
     if seed is not None and (not isinstance(seed, int) or seed < 0):
         raise ConfigError(f"eval.seed={seed!r} is not valid; expected an integer >= 0")
@@ -176,7 +177,8 @@ def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = 
 
 def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
                         num_agents: int | None = None, seed: int | None = None,
-                        num_envs: int = 8, greedy: bool = False, references: bool = False,
+                        num_envs: int = 8, greedy: bool = False,
+                        temperature: float = EvalConfig.temperature, references: bool = False,
                         out: str | Path | bool | None = None) -> dict:
     """Evaluate the actor of checkpoint ``path`` on held-out instances of ``env``.
 
@@ -189,6 +191,7 @@ def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
             the checkpoint's own env reproduces the instances of its ``results.json``).
         num_envs: instances stepped together.
         greedy: take the policy's mode instead of sampling.
+        temperature: sample actions from ``softmax(logits / temperature)``.
         references: also evaluate a uniform random policy and A* on the same instances.
         out: write ``eval_episodes.csv`` and ``eval_summary.json`` there; ``True``: in
             :func:`default_out_dir`; ``None``: write nothing.
@@ -200,7 +203,8 @@ def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
     from ucmar.evaluation import AStarPolicy, UniformRandomPolicy, evaluate_policy
 
     ckpt, trained, env_cfg, policy = load_for_evaluation(
-        path, env, num_agents=num_agents, episodes=episodes, num_envs=num_envs, seed=seed)
+        path, env, num_agents=num_agents, episodes=episodes, num_envs=num_envs, seed=seed,
+        temperature=temperature)
     seed = trained.eval.seed if seed is None else seed
     name = trained.comm.name
     # a recurrent core needs its state primer in the env
@@ -208,7 +212,8 @@ def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
     torch.manual_seed(seed)  # sampled actions (and random gates): reproducible per call
     results = {name: evaluate_policy(policy.actor, env_cfg, episodes=episodes,
                                      num_envs=num_envs, seed=seed, greedy=greedy,
-                                     hard_gate=policy.parts.gate, **extra)}
+                                     hard_gate=policy.parts.gate, head=policy.parts.head,
+                                     temperature=temperature, **extra)}
     if references:
         for ref, module in (("uniform_random", UniformRandomPolicy()),
                             ("astar", AStarPolicy(env_cfg.obs_radius, seed=seed))):
@@ -233,6 +238,7 @@ def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
         "episodes": episodes,
         "eval_seed": seed,
         "greedy": greedy,
+        "temperature": temperature,
         "eval": results[name].summary,
         "references": {k: v.summary for k, v in results.items() if k != name},
     }

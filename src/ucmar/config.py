@@ -185,6 +185,7 @@ class EvalConfig:
     seed: int = 0
     references: bool = True  # also evaluate a uniform random policy and A*
     greedy: bool = False  # take the most likely action instead of sampling
+    temperature: float = 1.0  # sampled actions from softmax(logits / T); greedy ignores it
 
 
 @dataclass
@@ -372,7 +373,7 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if cfg.comm.teacher.percentile is not None and not 0.0 < cfg.comm.teacher.percentile < 100.0:
         bad("comm.teacher.percentile", cfg.comm.teacher.percentile, "null or a number in (0, 100)")
     for path in ("algo.lr", "algo.clip_epsilon", "algo.max_grad_norm", "algo.kappa",
-                 "comm.teacher.eta"):
+                 "comm.teacher.eta", "eval.temperature"):
         if not _get(cfg, path) > 0:
             bad(path, _get(cfg, path), "a number > 0")
     for path in ("algo.beta_v", "algo.beta_g", "algo.beta_c", "algo.beta_e", "algo.comm_penalty",

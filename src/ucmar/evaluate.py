@@ -33,7 +33,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from ucmar import hydra_app
 from ucmar.checkpoint_evaluation import evaluate_checkpoint, load_for_evaluation
 from ucmar.cli import run_command
-from ucmar.config import ConfigError, EnvConfig, env_label
+from ucmar.config import ConfigError, EnvConfig, EvalConfig, env_label
 from ucmar.summary_table import print_summary_table
 
 
@@ -42,6 +42,7 @@ class EvalOptions:
     seed: int | None = None  # null: the checkpoint's eval.seed
     num_envs: int = 8
     greedy: bool = False
+    temperature: float = EvalConfig.temperature
 
 
 @dataclass
@@ -97,7 +98,8 @@ def _evaluate(c: dict) -> dict:
     return evaluate_checkpoint(
         c["checkpoint"], c.get("env"), c["episodes"], num_agents=c.get("num_agents"),
         seed=c["eval"]["seed"], num_envs=c["eval"]["num_envs"], greedy=c["eval"]["greedy"],
-        references=c["references"], out=c.get("out") or True)
+        temperature=c["eval"]["temperature"], references=c["references"],
+        out=c.get("out") or True)
 
 
 def _print(s: dict) -> None:

@@ -27,7 +27,7 @@ from ucmar import keys
 from ucmar.config import EnvConfig
 from ucmar.envs.factory import make_env_from_config, with_policy_transforms
 from ucmar.metrics import episode_metrics, summarize
-from ucmar.modules import hard_gates
+from ucmar.modules import hard_gates, sampling_temperature
 
 
 class UniformRandomPolicy(TensorDictModuleBase):
@@ -100,17 +100,19 @@ def first_episode_per_row(rollout: TensorDictBase) -> TensorDictBase:
 @torch.no_grad()
 def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = 32, num_envs: int = 8,
                     seed: int = 0, num_agents: int | None = None, greedy: bool = False,
-                    hard_gate=None, core=None) -> EvalResult:
+                    hard_gate=None, core=None, head=None,
+                    temperature: float = 1.0) -> EvalResult:
     """Run ``policy`` (any TensorDict module writing ``("agents", "action")``) on
     ``episodes`` held-out instances; ``num_agents`` overrides the trained agent count
     (zero-shot scaling). ``hard_gate`` is the student gate to switch to execution mode;
-    ``core`` the policy's recurrent core, if any."""
+    ``core`` the policy's recurrent core, if any; ``head`` its policy head, whose logits
+    are divided by ``temperature`` while sampling (:func:`ucmar.modules.sampling_temperature`)."""
     num_envs = min(num_envs, episodes)
     env = with_policy_transforms(make_env_from_config(
         env_cfg, num_envs=num_envs, seed=0, split="eval", num_agents=num_agents), core)
     collected: dict[str, list[torch.Tensor]] = {}
     # sampled actions and gates repeat (the caller's RNG is kept); the gate thresholded
-    with torch.random.fork_rng(), hard_gates(hard_gate):
+    with torch.random.fork_rng(), hard_gates(hard_gate), sampling_temperature(head, temperature):
         torch.manual_seed(seed)
         _collect(env, policy, env_cfg, episodes, num_envs, seed, greedy, collected)
     per_episode = {k: torch.cat(v)[:episodes] for k, v in collected.items()}

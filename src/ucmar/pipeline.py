@@ -51,7 +51,8 @@ def run_experiment(cfg) -> dict:
     ev = cfg.eval
     results = {cfg.comm.name: evaluate_policy(
         policy.actor, cfg.env, episodes=ev.episodes, num_envs=ev.num_envs, seed=ev.seed,
-        greedy=ev.greedy, hard_gate=policy.parts.gate, core=policy.parts.core)}
+        greedy=ev.greedy, hard_gate=policy.parts.gate, core=policy.parts.core,
+        head=policy.parts.head, temperature=ev.temperature)}
     if ev.references:
         results["uniform_random"] = evaluate_policy(UniformRandomPolicy(), cfg.env,
                                                     episodes=ev.episodes, num_envs=ev.num_envs,

@@ -112,3 +112,15 @@ def test_chain_run_dir_to_analyses(tiny_run, tmp_path):
     assert second["scaling_rows"] == first["scaling_rows"]  # read back from <run>/eval/
     assert sorted(p.name for p in (tiny_run / "eval").iterdir()) == [
         "mazes_n3", "random_n3", "random_n6"]
+
+
+def test_a_near_zero_temperature_samples_the_greedy_actions(tiny_run):
+    # softmax(logits / 1e-6) puts all its mass on the argmax: the greedy episodes again
+    ckpt = tiny_run / "checkpoint.pt"
+    greedy = evaluate_checkpoint(ckpt, None, 4, num_envs=2, seed=1, greedy=True)
+    cold = evaluate_checkpoint(ckpt, None, 4, num_envs=2, seed=1, temperature=1e-6)
+    warm = evaluate_checkpoint(ckpt, None, 4, num_envs=2, seed=1)
+    assert cold["temperature"] == 1e-6 and warm["temperature"] == 1.0
+    for metric in ("sum_of_costs", "collisions", "success_rate"):
+        assert cold["per_episode"]["ucmar"][metric] == greedy["per_episode"]["ucmar"][metric]
+    assert warm["per_episode"]["ucmar"] != greedy["per_episode"]["ucmar"]

@@ -46,7 +46,7 @@ import torch
 import yaml
 
 from ucmar import run_files
-from ucmar.config import EnvConfig
+from ucmar.config import EnvConfig, EvalConfig
 from ucmar.envs.maps import MapInstance, load_maps, pad_like_pogema
 from ucmar.metrics import (
     POGEMA_METRIC_BOUNDS,
@@ -270,17 +270,19 @@ def rollout_pogema_metrics(rollout, on_target: str) -> list[dict]:
 
 @dataclass
 class PolicyToRun:
-    """A TensorDict policy and what it needs: the gate to harden, a recurrent core."""
+    """A TensorDict policy and what it needs: the gate to harden, a recurrent core, the
+    policy head whose logits a sampling temperature divides."""
 
     module: object
     hard_gate: object = None
     core: object = None
+    head: object = None
 
 
 def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_radius: int, *,
                   num_envs: int = 8, greedy: bool = False, seed: int = 0,
-                  pad: bool = False,
-                  observation: str = EnvConfig.observation) -> list[dict]:
+                  pad: bool = False, observation: str = EnvConfig.observation,
+                  temperature: float = EvalConfig.temperature) -> list[dict]:
     """Every policy on every instance of ``spec``; one row per policy x instance with
     ``map_name, num_agents, seed``, POGEMA's metrics and the paper's (:data:`PAPER_COLUMNS`).
 
@@ -290,7 +292,8 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
     in one batch: much faster with many shapes, the same moves and metrics, and views that
     differ from ``pogema_v0``'s only where they reach the ring around the padded grid.
     ``observation`` is the env's ``env.observation`` (``guided`` for a policy trained on the
-    guidance channels, which ucmar's env computes from each map file's static grid)."""
+    guidance channels, which ucmar's env computes from each map file's static grid).
+    Sampled actions come from ``softmax(logits / temperature)`` of each policy's ``head``."""
     instances = benchmark_instances(spec)
     if pad:
         shape = tuple(max(item.instance.shape[i] for item in instances) for i in (0, 1))
@@ -306,7 +309,8 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
             torch.manual_seed(seed)
             for (_, n), items in groups.items():
                 for item, metrics in zip(items, _run_group(policy, items, n, spec, obs_radius,
-                                                           num_envs, greedy, observation)):
+                                                           num_envs, greedy, observation,
+                                                           temperature)):
                     results[id(item)] = metrics
         for item in instances:
             rows.append({"policy": name, "map_name": item.map_name,
@@ -315,13 +319,14 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
     return rows
 
 
-def _run_group(policy: PolicyToRun, items, n, spec, obs_radius, num_envs, greedy, observation):
+def _run_group(policy: PolicyToRun, items, n, spec, obs_radius, num_envs, greedy, observation,
+               temperature):
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from ucmar.envs import PogemaEnv
     from ucmar.evaluation import first_episode_per_row, with_policy_transforms
     from ucmar.metrics import episode_metrics
-    from ucmar.modules import hard_gates
+    from ucmar.modules import hard_gates, sampling_temperature
 
     batch = min(num_envs, len(items))
     env = PogemaEnv("file", n, max_steps=spec.max_episode_steps, on_target=spec.on_target,
@@ -335,7 +340,8 @@ def _run_group(policy: PolicyToRun, items, n, spec, obs_radius, num_envs, greedy
     for start in range(0, len(items), batch):
         chunk = [it.instance for it in items[start:start + batch]]
         core.fix_instances(chunk + [chunk[-1]] * (batch - len(chunk)))
-        with torch.no_grad(), hard_gates(policy.hard_gate), set_exploration_type(mode):
+        with torch.no_grad(), hard_gates(policy.hard_gate), set_exploration_type(mode), \
+                sampling_temperature(policy.head, temperature):
             rollout = env.rollout(spec.max_episode_steps, policy.module,
                                   break_when_any_done=False)
         first = first_episode_per_row(rollout)
@@ -397,7 +403,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
                        agents: list[int] | None = None, maps: int | None = None,
                        references: bool = False, num_envs: int = 8, greedy: bool = False,
                        seed: int | None = None, out: str | Path | None = None,
-                       pad: bool = False) -> dict:
+                       pad: bool = False, temperature: float = EvalConfig.temperature) -> dict:
     """Run a checkpoint's actor (and optionally A* and uniform random) on a benchmark file.
 
     ``load`` is :func:`ucmar.checkpoint_evaluation.load_for_evaluation` (passed in, so that this module
@@ -409,7 +415,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
     from ucmar.evaluation import AStarPolicy, UniformRandomPolicy
 
     spec = load_benchmark(path, agents, maps)
-    ckpt, trained, _, policy = load(checkpoint, None, num_envs=num_envs)
+    ckpt, trained, _, policy = load(checkpoint, None, num_envs=num_envs, temperature=temperature)
     radius = trained.env.obs_radius
     if spec.obs_radius is not None and spec.obs_radius != radius:
         raise BenchmarkFileError(
@@ -417,12 +423,13 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
             f"{str(checkpoint)!r} reads observations of radius {radius}")
     seed = trained.eval.seed if seed is None else seed
     name = trained.comm.name
-    policies = {name: PolicyToRun(policy.actor, policy.parts.gate, policy.parts.core)}
+    policies = {name: PolicyToRun(policy.actor, policy.parts.gate, policy.parts.core,
+                                  policy.parts.head)}
     if references:
         policies["uniform_random"] = PolicyToRun(UniformRandomPolicy())
         policies["astar"] = PolicyToRun(AStarPolicy(radius, seed=seed))
     rows = run_benchmark(policies, spec, radius, num_envs=num_envs, greedy=greedy, seed=seed,
-                         pad=pad, observation=trained.env.observation)
+                         pad=pad, observation=trained.env.observation, temperature=temperature)
     summary = summarize_rows(rows)
     out = (Path(checkpoint).resolve().parent / "benchmark" / spec.path.stem
            if out is None else Path(out))
@@ -431,7 +438,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
     meta = {"checkpoint": str(Path(checkpoint).resolve()), "strategy": name,
             "iteration": ckpt.get("iteration"), "benchmark": spec.describe(),
             "trained_env": asdict(trained.env), "protocol": _protocol(eval_env),
-            "greedy": greedy, "eval_seed": seed, "padded": pad}
+            "greedy": greedy, "temperature": temperature, "eval_seed": seed, "padded": pad}
     write_outputs(out, rows, summary, meta)
     return {**meta, "summary": summary, "rows": rows, "out": str(out)}
 
@@ -455,7 +462,8 @@ def main(c: dict, load) -> float:
                                references=c.get("references", False),
                                num_envs=c["eval"]["num_envs"], greedy=c["eval"]["greedy"],
                                seed=c["eval"]["seed"], out=c.get("out"),
-                               pad=bool(c.get("benchmark_pad", False)))
+                               pad=bool(c.get("benchmark_pad", False)),
+                               temperature=c["eval"]["temperature"])
     except (BenchmarkFileError, ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)

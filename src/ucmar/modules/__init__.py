@@ -17,7 +17,7 @@ from ucmar.modules.gates import (
     execution_mode,
     hard_gates,
 )
-from ucmar.modules.heads import PolicyHead
+from ucmar.modules.heads import PolicyHead, sampling_temperature
 from ucmar.modules.messenger import (
     AttentionMessenger,
     IC3NetAggregator,
@@ -54,4 +54,5 @@ __all__ = [
     "pairwise_distance",
     "quantile_mad",
     "quantile_range",
+    "sampling_temperature",
 ]

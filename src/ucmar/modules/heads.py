@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import torch
 from tensordict import TensorDictBase
@@ -22,6 +23,10 @@ class PolicyHead(TensorDictModuleBase):
     :meth:`logits` is the same map on a tensor, for the teacher's ``head(z_obs)`` and
     ``head(z_full)`` (Eq. 24, 26).
 
+    ``temperature`` (1 in training; set for execution with :func:`sampling_temperature`)
+    divides the ``logits`` it writes, so that actions are sampled from
+    ``softmax(logits / T)``; :meth:`logits`, what the teacher reads, is never scaled.
+
     Keys:
         in: ``z_fuse`` ``(*B, N, d)``.
         out: ``logits`` ``(*B, N, n_actions)``.
@@ -40,11 +45,33 @@ class PolicyHead(TensorDictModuleBase):
         self.in_keys = list(in_keys)
         self.out_keys = list(out_keys)
         self.net = SharedAgentMLP(d, n_actions, depth=1, num_cells=hidden)
+        self.temperature = 1.0
 
     def logits(self, z: torch.Tensor) -> torch.Tensor:
         """``(*B, N, d)`` -> ``(*B, N, n_actions)``."""
         return self.net(z)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tensordict.set(self.out_keys[0], self.logits(tensordict.get(self.in_keys[0])))
+        logits = self.logits(tensordict.get(self.in_keys[0]))
+        if self.temperature != 1.0:
+            logits = logits / self.temperature
+        tensordict.set(self.out_keys[0], logits)
         return tensordict
+
+
+@contextmanager
+def sampling_temperature(head: PolicyHead | None, temperature: float = 1.0) -> Iterator[None]:
+    """Within this block, ``head`` writes ``logits / temperature`` (actions sampled from
+    ``softmax(logits / T)``: T > 1 more random, T < 1 nearer the greedy action); its
+    setting comes back on exit. ``None`` (a policy without a head) is left alone."""
+    if not temperature > 0:
+        raise ValueError(f"temperature={temperature!r} is not valid; expected a number > 0")
+    if head is None:
+        yield
+        return
+    previous = head.temperature
+    head.temperature = float(temperature)
+    try:
+        yield
+    finally:
+        head.temperature = previous
