@@ -52,23 +52,6 @@ def gates_closed(gate):
         gate.forward = forward
 
 
-@contextmanager
-def temperature(head, t: float):
-    """The policy head's ``logits`` divided by ``t`` (sampling from ``softmax(l / t)``)."""
-    forward = head.forward
-
-    def scaled(tensordict):
-        tensordict = forward(tensordict)
-        tensordict.set(keys.LOGITS, tensordict.get(keys.LOGITS) / t)
-        return tensordict
-
-    head.forward = scaled
-    try:
-        yield
-    finally:
-        head.forward = forward
-
-
 def ablate(run: Path, episodes: int, num_envs: int | None = None, t: float = 1.0
            ) -> dict[str, dict[str, torch.Tensor]]:
     """``{"on": per-episode metrics, "off": ...}`` of ``run``'s checkpoint; ``num_envs``
@@ -79,11 +62,10 @@ def ablate(run: Path, episodes: int, num_envs: int | None = None, t: float = 1.0
     policy.parts.encoder.set_compute(trained.algo.precision)  # as the run's own evaluation
     extra = {"core": policy.parts.core} if policy.parts.core is not None else {}
     kwargs = dict(episodes=episodes, num_envs=num_envs, seed=trained.eval.seed,
-                  hard_gate=policy.parts.gate, **extra)
-    with temperature(policy.parts.head, t):
-        out = {"on": evaluate_policy(policy.actor, env_cfg, **kwargs).episodes}
-        with gates_closed(policy.parts.gate):
-            out["off"] = evaluate_policy(policy.actor, env_cfg, **kwargs).episodes
+                  hard_gate=policy.parts.gate, head=policy.parts.head, temperature=t, **extra)
+    out = {"on": evaluate_policy(policy.actor, env_cfg, **kwargs).episodes}
+    with gates_closed(policy.parts.gate):
+        out["off"] = evaluate_policy(policy.actor, env_cfg, **kwargs).episodes
     return out
 
 
