@@ -117,8 +117,9 @@ class CommConfig:
     gate_detach: bool = True  # the student gate reads z_obs without gradient (G_phi only)
     gate_mode: str = "straight_through"  # straight_through (hard g, ST gradient) | soft (g_hat)
     message_init: str = "orthogonal"  # orthogonal (live message path) | default (PyTorch's)
-    # attention only: clip c of the sender offsets embedded in keys and values (beyond the
-    # paper: Shaw et al. 2018's relative positions); null: the paper's position-free Eq. 16
+    # attention, tarmac, ic3net (not none): clip c of the sender offsets embedded in the
+    # messages (beyond the papers: Shaw et al. 2018's relative positions); null: the papers'
+    # position-free messages
     relative_position: int | None = None
     rounds: int = 2  # TarMAC rounds
     # the strategy's own recurrent cell (the recurrent IC3Net / TarMAC of their papers):
@@ -359,10 +360,10 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if offset_clip is not None:
         if not isinstance(offset_clip, int) or isinstance(offset_clip, bool) or offset_clip < 1:
             bad("comm.relative_position", offset_clip, "null or an integer >= 1")
-        if cfg.comm.messenger != "attention":
+        if cfg.comm.messenger == "none":
             bad("comm.relative_position", offset_clip,
-                f"null with comm.messenger={cfg.comm.messenger!r} (only the attention "
-                "messenger embeds sender offsets)")
+                "null with comm.messenger='none' (the none messenger sends nothing, so there "
+                "is no message to carry sender offsets)")
     for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "algo.gamma", "algo.gae_lambda",
                  "env.reward.gamma"):
         value = _get(cfg, path)

@@ -10,6 +10,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
 from ucmar.integrations.export import ExportError, export_policy, min_agents
+from ucmar.modules import hard_gates
 
 from .conftest import tiny_parts
 
@@ -49,6 +50,23 @@ def test_greedy_actions_and_gates_match_policy_pt(exported, strategy, b, n):
     if b * n > 20:  # the wide random weights open some gates and close others
         assert set(gate[active].unique().tolist()) == {0.0, 1.0}
         assert len(action[active].unique()) > 1
+
+
+@pytest.mark.parametrize("strategy", ["tarmac", "ic3net"])
+def test_baselines_with_relative_positions_export(strategy):
+    """comm.relative_position on TarMAC / IC3Net: the offset terms trace at a dynamic N."""
+    parts = tiny_parts(strategy, relative_position=3)
+    program = export_policy(parts).module()
+    for b, n in [(1, 5), (3, 9)]:
+        obs, pos, active = random_inputs(b, n)
+        td = TensorDict({keys.OBSERVATION: obs, keys.POSITION: pos, keys.ACTIVE: active},
+                        batch_size=[b, n])
+        with hard_gates(parts.gate), set_exploration_type(ExplorationType.DETERMINISTIC), \
+                torch.no_grad():
+            want = parts.actor(td)
+        action, gate = program(obs, pos, active)
+        assert torch.equal(action[active], want.get(keys.ACTION)[active])
+        assert torch.equal(gate, want.get(keys.GATE).squeeze(-1))
 
 
 def test_padding_with_inactive_agents_changes_no_action(exported):

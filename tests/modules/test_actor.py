@@ -304,3 +304,42 @@ def test_a_stock_clip_ppo_loss_replays_the_stochastic_gates(name, toy_env_cls):
     # without the step's outcome the rows are policy inputs: the gates are redrawn
     redrawn = loss(rollout.exclude("next"))
     assert abs(redrawn["max_ratio"].item() - 1.0) > 1e-5
+
+
+@pytest.mark.parametrize("name", ["tarmac", "ic3net", "tarmac_rnn", "ic3net_rnn", "always"])
+def test_relative_position_config_builds_a_policy_that_reads_positions(name, agent_td):
+    """comm=<name> comm.relative_position=3: validated, built by build_policy, and the
+    messages of a forward pass depend on where the senders stand (the env's position)."""
+    from dataclasses import replace
+
+    from ucmar.config import ExperimentConfig, validate
+    from ucmar.strategies import build_policy
+
+    comm = replace(comm_preset(name), relative_position=3)
+    validate(replace(ExperimentConfig(), comm=comm))
+    torch.manual_seed(0)
+    policy = build_policy(comm, ModelConfig(hidden=16, message_dim=8, conv_channels=4), 11)
+    messenger = policy.parts.messenger
+    assert type(messenger) is MESSENGER_CLASSES[comm.messenger]
+    assert messenger.relative_position == 3 and messenger.in_keys[-1] == keys.POSITION
+    positions = torch.tensor([[[0, 0], [1, 2], [2, 1], [3, 3]]] * 2)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = policy.actor(agent_td(batch=(2,), n=4, positions=positions, seed=3))
+        moved = positions.clone()
+        moved[:, 0] = torch.tensor([2, 0])
+        td_moved = policy.actor(agent_td(batch=(2,), n=4, positions=moved, seed=3))
+    message = td.get(keys.MESSAGE)
+    assert message.shape == (2, 4, 8) and torch.isfinite(message).all()
+    if comm.gate == "ic3net":  # only an open sender's offset reaches an open receiver
+        gate = td.get(keys.GATE)[..., 0].bool()  # (2, 4), the same in both passes
+        open_pair = gate[:, :1] & gate[:, 1:]  # agent 0 and receiver 1..3 open
+        assert open_pair.any()
+        changed = ~torch.isclose(td_moved.get(keys.MESSAGE), message).all(-1)[:, 1:]
+        assert torch.equal(changed, open_pair)
+    else:
+        assert not torch.allclose(td_moved.get(keys.MESSAGE)[:, 1:], message[:, 1:])
+
+
+def test_relative_position_is_refused_for_the_none_messenger():
+    with pytest.raises(ValueError, match="relative_position=3.*'none' sends nothing"):
+        build_strategy("none", relative_position=3)

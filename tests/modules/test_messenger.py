@@ -271,3 +271,135 @@ def test_relative_position_refuses_a_bad_clip():
     for bad in (0, -1, 2.5, True):
         with pytest.raises(ValueError, match="relative_position"):
             AttentionMessenger(d=4, relative_position=bad)
+
+
+def run_with_position(messenger, z, active, position, gate=None):
+    agents = {"z_obs": z, "active": active, "position": position}
+    if gate is not None:
+        agents["gate"] = gate
+    td = TensorDict({"agents": TensorDict(agents, [*z.shape[:-1]])}, z.shape[:-2])
+    return messenger(td).get(keys.MESSAGE)
+
+
+def test_tarmac_relative_position_hand_case():
+    # d = 1, one round, q = k = v = h = z; c = 1, rows (o_row + 1) * 3 + o_col + 1.
+    # receiver 0 at (2, 2): itself (0, 0) -> row 4; agent 1 at (2, 3): (0, +1) -> row 5;
+    # agent 2 at (0, 2): (-2, 0) clipped to (-1, 0) -> row 1; agent 3 (inactive) at (2, 1)
+    messenger = TarMACMessenger(d=1, rounds=1, relative_position=1)
+    assert messenger.in_keys == [keys.Z_OBS, keys.ACTIVE, keys.POSITION]
+    with torch.no_grad():
+        for layers in (messenger.w_q, messenger.w_k, messenger.w_v):
+            layers[0].weight.fill_(1.0)
+        table_k, table_v = messenger.offset_key[0], messenger.offset_value[0]
+        table_k.zero_()
+        table_v.zero_()
+        # scores q_0 (z_j + E^K[o_0j]) = 1 + (-1), 2 + (ln 3 - 2), 3 + (-3) = 0, ln 3, 0
+        table_k[4], table_k[5], table_k[1] = -1.0, math.log(3.0) - 2.0, -3.0
+        table_v[5], table_v[1], table_v[3] = 10.0, 100.0, 1000.0  # row 3: agent 3, inactive
+    z = torch.tensor([[1.0], [2.0], [3.0], [7.0]])
+    position = torch.tensor([[2, 2], [2, 3], [0, 2], [2, 1]])
+    active = torch.tensor([True, True, True, False])
+    msg = run_with_position(messenger, z, active, position)
+    # weights 1 : 3 : 1 = 0.2, 0.6, 0.2 on values z_j + E^V[o_0j] = 1 + 0, 2 + 10, 3 + 100
+    assert torch.allclose(msg[0], torch.tensor([0.2 * 1 + 0.6 * 12 + 0.2 * 103]))  # 28
+    assert torch.equal(msg[3], torch.zeros(1))  # inactive receiver: exactly 0
+
+
+def test_tarmac_relative_position_translation_and_sender_offsets():
+    torch.manual_seed(0)
+    messenger = TarMACMessenger(d=6, rounds=2, relative_position=3)
+    z = torch.randn(2, 4, 6)
+    active = torch.ones(2, 4, dtype=torch.bool)
+    position = torch.tensor([[0, 0], [1, 1], [2, 0], [0, 2]]).expand(2, 4, 2)
+    msg = run_with_position(messenger, z, active, position)
+    shifted = run_with_position(messenger, z, active, position + torch.tensor([5, -9]))
+    assert torch.equal(msg, shifted)  # the same integer offsets: the same numbers
+    # moving sender 0 changes every other receiver's message
+    moved = position.clone()
+    moved[:, 0] = torch.tensor([1, 0])
+    changed = run_with_position(messenger, z, active, moved)
+    for i in (1, 2, 3):
+        assert not torch.allclose(changed[:, i], msg[:, i])
+
+
+def test_tarmac_without_relative_position_is_the_paper_form():
+    torch.manual_seed(0)
+    paper = TarMACMessenger(d=6, rounds=2)
+    torch.manual_seed(0)
+    relative = TarMACMessenger(d=6, rounds=2, relative_position=2)
+    assert not hasattr(paper, "offset_key") and keys.POSITION not in paper.in_keys
+    assert len(relative.offset_key) == len(relative.offset_value) == 2  # one table per round
+    assert relative.offset_key[0].shape == (25, 6)
+    # the tables come after the projections: the same seed draws the same projections
+    for name, weight in paper.state_dict().items():
+        assert torch.equal(weight, relative.state_dict()[name])
+    with torch.no_grad():
+        for table in (*relative.offset_key, *relative.offset_value):
+            table.zero_()
+    z = torch.randn(3, 5, 6)
+    active = torch.rand(3, 5) > 0.2
+    position = torch.randint(0, 9, (3, 5, 2))
+    want = run(paper, z, active)  # no position key: the paper's module does not read it
+    assert torch.equal(run_with_position(relative, z, active, position), want)
+    # with the neighbour restriction, position is the last in_key
+    restricted = TarMACMessenger(d=6, use_neighbours=True, relative_position=2)
+    assert restricted.in_keys == [keys.Z_OBS, keys.ACTIVE, keys.NEIGHBOURS,
+                                  keys.NEIGHBOUR_MASK, keys.POSITION]
+
+
+def test_ic3net_relative_position_hand_case():
+    # d = 1, C = 2; c = 1, rows (o_row + 1) * 3 + o_col + 1. Agents at (2, 2), (2, 3), (0, 2):
+    # from 0: to 1 (0, +1) -> 5, to 2 (-2, 0) -> (-1, 0) -> 1; from 1: to 0 (0, -1) -> 3,
+    # to 2 (-2, -1) -> (-1, -1) -> 0; from 2: to 0 (2, 0) -> (1, 0) -> 7, to 1 (1, 1) -> 8
+    aggregator = IC3NetAggregator(d=1, relative_position=1)
+    assert aggregator.in_keys == [keys.Z_OBS, keys.GATE, keys.ACTIVE, keys.POSITION]
+    with torch.no_grad():
+        aggregator.comm.weight.fill_(2.0)
+        table = aggregator.offset_value
+        table.zero_()
+        table[5], table[1], table[3], table[0], table[7], table[8] = 10, 100, 1000, 1e4, 1, 3
+    h = torch.tensor([[1.0], [2.0], [4.0]])
+    position = torch.tensor([[2, 2], [2, 3], [0, 2]])
+    active = torch.ones(3, dtype=torch.bool)
+    # N_alive = 3 (the closed sender counts): the sums are divided by 2
+    closed = torch.tensor([[1.0], [1.0], [0.0]])
+    msg = aggregator.aggregate(h, closed, active, position)
+    # Msg_0 = 2 * (2 / 2) + 10 / 2; Msg_1 = 2 * (1 / 2) + 1000 / 2; agent 2 is closed:
+    # it neither sends (not h_2 = 4, not E^V[1] = 100 to agent 0) nor receives
+    assert msg.squeeze(-1).tolist() == [7.0, 501.0, 0.0]
+    msg = aggregator.aggregate(h, torch.ones(3, 1), active, position)
+    # Msg_0 = 2 * (2 + 4) / 2 + (10 + 100) / 2; Msg_1 = 2 * (1 + 4) / 2 + (1000 + 1e4) / 2;
+    # Msg_2 = 2 * (1 + 2) / 2 + (1 + 3) / 2
+    assert msg.squeeze(-1).tolist() == [61.0, 5505.0, 5.0]
+    # forward reads the position key
+    td = TensorDict({"agents": TensorDict(
+        {"z_obs": h, "gate": closed, "active": active, "position": position}, [3])}, [])
+    assert aggregator(td).get(keys.MESSAGE).squeeze(-1).tolist() == [7.0, 501.0, 0.0]
+
+
+def test_ic3net_without_relative_position_is_the_paper_form():
+    torch.manual_seed(0)
+    paper = IC3NetAggregator(d=5)
+    torch.manual_seed(0)
+    relative = IC3NetAggregator(d=5, relative_position=2)
+    assert not hasattr(paper, "offset_value") and paper.in_keys == [keys.Z_OBS, keys.GATE,
+                                                                    keys.ACTIVE]
+    assert torch.equal(paper.comm.weight, relative.comm.weight)
+    with torch.no_grad():
+        relative.offset_value.zero_()
+    h = torch.randn(2, 6, 5)
+    gate = (torch.rand(2, 6, 1) > 0.4).float()
+    active = torch.rand(2, 6) > 0.2
+    position = torch.randint(0, 9, (2, 6, 2))
+    want = paper.aggregate(h, gate, active)
+    assert torch.equal(relative.aggregate(h, gate, active, position), want)
+    with pytest.raises(ValueError, match="positions"):
+        relative.aggregate(h, gate, active)
+
+
+def test_baselines_refuse_a_bad_clip():
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="relative_position"):
+            TarMACMessenger(d=4, relative_position=bad)
+        with pytest.raises(ValueError, match="relative_position"):
+            IC3NetAggregator(d=4, relative_position=bad)

@@ -169,7 +169,8 @@ def test_launchers_compose(launcher, target):
     ("comm.selector.top_k=0", "comm.selector.top_k=0"),
     ("comm.tau_g=1.5", "comm.tau_g=1.5"),
     ("comm.relative_position=0", "comm.relative_position=0.*integer >= 1"),
-    ("comm=tarmac comm.relative_position=3", "comm.relative_position=3.*messenger='tarmac'"),
+    ("comm=none comm.relative_position=3",
+     "comm.relative_position=3.*messenger='none'.*sends nothing"),
     ("comm.gate_p=-0.1", "comm.gate_p=-0.1"),
     ("algo.total_frames=0", "algo.total_frames=0"),
     ("env.family=forest", "'forest'.*one of \\['benchmark_mazes', 'benchmark_random', 'file', 'mazes', 'random', 'warehouse'\\]"),
@@ -180,6 +181,14 @@ def test_bad_values_are_refused_with_the_value_and_the_choices(override, message
     cfg = to_dataclass(compose_cfg([*override.split(), "run_dir=."]))
     with pytest.raises(ConfigError, match=message):
         validate(cfg)
+
+
+@pytest.mark.parametrize("comm", ["ucmar", "always", "tarmac", "ic3net", "tarmac_rnn",
+                                  "ic3net_rnn"])
+def test_relative_position_is_accepted_by_every_messenger_that_sends(comm):
+    cfg = validate(to_dataclass(compose_cfg([f"comm={comm}", "comm.relative_position=3",
+                                             "run_dir=."])))
+    assert cfg.comm.relative_position == 3 and cfg.comm.messenger != "none"
 
 
 def test_unknown_key_is_refused():

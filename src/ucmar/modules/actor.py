@@ -78,17 +78,21 @@ def _make_messenger(messenger: str, d: int, d_msg: int, rounds: int,
                     init: str = CommConfig.message_init,
                     relative_position: int | None = CommConfig.relative_position,
                     ) -> TensorDictModuleBase:
-    """The messenger named ``messenger`` (one of :data:`ucmar.config.MESSENGERS`)."""
+    """The messenger named ``messenger`` (one of :data:`ucmar.config.MESSENGERS`); every
+    one but ``none`` takes the offset clip ``relative_position``."""
     if messenger == "none":
+        if relative_position is not None:
+            raise ValueError(f"relative_position={relative_position!r} needs a messenger that "
+                             "sends messages; messenger='none' sends nothing")
         return ZeroMessenger(d_msg)
     if messenger == "attention":
         return AttentionMessenger(d, d_msg=d_msg, init=init,
                                   relative_position=relative_position)
     if messenger == "tarmac":
         return TarMACMessenger(d, d_msg=d_msg, rounds=rounds, use_neighbours=tarmac_neighbours,
-                               init=init)
+                               init=init, relative_position=relative_position)
     if messenger == "ic3net":
-        return IC3NetAggregator(d, d_msg=d_msg, init=init)
+        return IC3NetAggregator(d, d_msg=d_msg, init=init, relative_position=relative_position)
     raise ValueError(f"messenger={messenger!r} is not valid; expected one of {list(MESSENGERS)}")
 
 
@@ -140,8 +144,11 @@ def build_actor(
             in training, ``g`` in execution); see :class:`StudentGate`.
         message_init: ``"orthogonal"`` or ``"default"``, the init of the messenger's value
             path and of the fusion (:mod:`ucmar.modules.message_init`).
-        relative_position: the attention messenger's offset clip ``c`` (sender positions
-            in keys and values, see :class:`AttentionMessenger`), or None (the paper).
+        relative_position: the messenger's offset clip ``c`` (sender offsets in the
+            messages, beyond the papers: see :class:`AttentionMessenger`,
+            :class:`TarMACMessenger`, :class:`IC3NetAggregator`), or None (the papers);
+            refused with ``messenger="none"``. The messengers read ``position``, which the
+            env always provides.
         rounds: TarMAC rounds.
         radius, top_k, distance: :class:`NeighbourSelector` options.
         tarmac_neighbours: restrict TarMAC to the selected neighbours (plus itself).

@@ -3,6 +3,11 @@
 All messengers write ``message`` ``(*B, N, d_msg)``, the incoming message ``Msg_i``, and
 give an inactive receiver exactly 0. The gate is applied later, by the fusion (Eq. 20/22),
 except for :class:`IC3NetAggregator`, whose sender mask is part of the aggregation.
+
+``relative_position=c`` (beyond all three papers) embeds each sender's clipped offset
+``clip(p_j - p_i, -c, c)`` in what it sends, with learned tables of the ``(2c + 1)^2``
+offsets; the module-level helpers (:func:`offset_row`, :func:`pairwise_offset_row`,
+:func:`offset_scores`, :func:`binned_offset_values`) are shared by the three messengers.
 """
 
 from __future__ import annotations
@@ -38,6 +43,52 @@ def masked_softmax(scores: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """
     filled = scores.masked_fill(~mask, torch.finfo(scores.dtype).min)
     return torch.where(mask, torch.softmax(filled, dim=-1), 0.0)
+
+
+def check_offset_clip(relative_position: int | None) -> None:
+    """Refuse an offset clip ``c`` that is not None or an integer >= 1 (``ValueError``)."""
+    if relative_position is not None and (
+        isinstance(relative_position, bool) or not isinstance(relative_position, int)
+        or relative_position < 1
+    ):
+        raise ValueError("relative_position must be None or an integer >= 1, got "
+                         f"relative_position={relative_position!r}")
+
+
+def offset_table(c: int, dim: int) -> nn.Parameter:
+    """A learned table of the ``(2c + 1)^2`` clipped offsets, ``(2c+1)^2 x dim``, drawn from
+    ``N(0, 1/dim)`` (rows of norm about 1)."""
+    return nn.Parameter(torch.randn((2 * c + 1) ** 2, dim) / math.sqrt(dim))
+
+
+def offset_row(offset: torch.Tensor, c: int) -> torch.Tensor:
+    """Row of an :func:`offset_table` for each offset ``p_j - p_i`` int64 ``(..., 2)``: int64
+    ``(...)``, the clipped ``o = clip(p_j - p_i, -c, c)`` as ``(o_row + c) (2c + 1) + o_col + c``."""
+    offset = offset.clamp(-c, c) + c  # in [0, 2c]
+    return offset[..., 0] * (2 * c + 1) + offset[..., 1]
+
+
+def pairwise_offset_row(position: torch.Tensor, c: int) -> torch.Tensor:
+    """:func:`offset_row` of every pair: int64 ``(*B, N, N)``, entry ``[i, j]`` for sender
+    ``j`` seen from receiver ``i``, from ``position`` int64 ``(*B, N, 2)``."""
+    position = position.long()
+    return offset_row(position.unsqueeze(-3) - position.unsqueeze(-2), c)
+
+
+def offset_scores(query: torch.Tensor, rows: torch.Tensor, table: torch.Tensor) -> torch.Tensor:
+    """``q_i . E^K[o_ij]`` ``(*B, N, m)`` for ``query`` ``(*B, N, d_k)`` and rows int64
+    ``(*B, N, m)``: the scores of all offsets, one ``(N, (2c+1)^2)`` product, then each pair's."""
+    return (query @ table.T).gather(-1, rows)
+
+
+def binned_offset_values(
+    weights: torch.Tensor, rows: torch.Tensor, table: torch.Tensor
+) -> torch.Tensor:
+    """``sum_j w_ij E^V[o_ij]`` ``(*B, N, d)`` for weights ``(*B, N, m)`` and rows int64
+    ``(*B, N, m)``: the weights binned by offset (``scatter_add`` into ``(*B, N, (2c+1)^2)``)
+    times the table ``E^V`` ``((2c+1)^2, d)``; no ``(N, m, d)`` tensor."""
+    binned = weights.new_zeros((*weights.shape[:-1], table.shape[0]))
+    return binned.scatter_add_(-1, rows, weights) @ table
 
 
 class _Messenger(TensorDictModuleBase):
@@ -99,12 +150,7 @@ class AttentionMessenger(_Messenger):
         ),
         out_keys: Sequence[NestedKey] = (keys.MESSAGE,),
     ) -> None:
-        if relative_position is not None and (
-            isinstance(relative_position, bool) or not isinstance(relative_position, int)
-            or relative_position < 1
-        ):
-            raise ValueError("relative_position must be None or an integer >= 1, got "
-                             f"relative_position={relative_position!r}")
+        check_offset_clip(relative_position)
         super().__init__(list(in_keys)[: 3 if relative_position is None else 4], out_keys)
         d_msg = d_msg or d
         d_k = d_k or d
@@ -116,18 +162,15 @@ class AttentionMessenger(_Messenger):
         init_message_layers((self.w_msg, self.w_v), init)
         self.relative_position = relative_position
         if relative_position is not None:
-            n_offsets = (2 * relative_position + 1) ** 2
-            self.offset_key = nn.Parameter(torch.randn(n_offsets, d_k) / math.sqrt(d_k))
-            self.offset_value = nn.Parameter(torch.randn(n_offsets, d_msg) / math.sqrt(d_msg))
+            self.offset_key = offset_table(relative_position, d_k)
+            self.offset_value = offset_table(relative_position, d_msg)
 
     def offset_index(self, position: torch.Tensor, neighbours: torch.Tensor) -> torch.Tensor:
         """Row of ``E^K``/``E^V`` for each slot: int64 ``(*B, N, k)``, the offset
-        ``o = clip(p_j - p_i, -c, c)`` of slot ``j`` as ``(o_row + c) (2c + 1) + o_col + c``."""
-        c = self.relative_position
+        ``o = clip(p_j - p_i, -c, c)`` of slot ``j`` (see :func:`offset_row`)."""
         position = position.long()
         sender = gather_agents(position, neighbours)  # (*B, N, k, 2)
-        offset = (sender - position.unsqueeze(-2)).clamp(-c, c) + c  # in [0, 2c]
-        return offset[..., 0] * (2 * c + 1) + offset[..., 1]
+        return offset_row(sender - position.unsqueeze(-2), self.relative_position)
 
     def attend(
         self,
@@ -149,18 +192,17 @@ class AttentionMessenger(_Messenger):
         query = self.w_q(z_obs)
         key, value = self.w_k(draft), self.w_v(draft)
         scale = 1.0 / math.sqrt(self.d_k)
-        offset_scores, offsets = 0.0, None  # q_i . E^K[o_ij], 0 without relative positions
+        offset_score, offsets = 0.0, None  # q_i . E^K[o_ij], 0 without relative positions
         if self.relative_position is not None:
             if position is None:
                 raise ValueError("relative_position needs the agents' positions")
             offsets = self.offset_index(position, neighbours)  # (*B, N, k)
-            # q_i . E^K[o_ij]: all offsets' scores, then each slot's
-            offset_scores = (query @ self.offset_key.T).gather(-1, offsets)
+            offset_score = offset_scores(query, offsets, self.offset_key)
         # a traced program (torch.export with a dynamic number of agents) holds the one
         # path that is valid, and linear in cost, at every N
         if not traced() and z_obs.shape[-2] <= DENSE_MAX_AGENTS:  # no guard on a traced N
             all_scores = query @ key.transpose(-1, -2)  # (*B, N, N)
-            scores = all_scores.gather(-1, neighbours) + offset_scores
+            scores = all_scores.gather(-1, neighbours) + offset_score
             alpha = masked_softmax(scores * scale, mask)
             # scatter_add: a padding slot repeating a real neighbour's index adds its 0 weight
             weights = torch.zeros_like(all_scores).scatter_add_(-1, neighbours, alpha)
@@ -169,12 +211,11 @@ class AttentionMessenger(_Messenger):
             key_nb, value_nb = gather_agents(torch.cat([key, value], dim=-1), neighbours).split(
                 [self.d_k, value.shape[-1]], dim=-1
             )  # (*B, N, k, d_k), (*B, N, k, d_msg)
-            scores = (key_nb * query.unsqueeze(-2)).sum(-1) + offset_scores
+            scores = (key_nb * query.unsqueeze(-2)).sum(-1) + offset_score
             alpha = masked_softmax(scores * scale, mask)
             message = (alpha.unsqueeze(-1) * value_nb).sum(-2)
-        if offsets is not None:  # + sum_j alpha_ij E^V[o_ij]: the weights binned by offset
-            binned = alpha.new_zeros((*alpha.shape[:-1], self.offset_value.shape[0]))
-            message = message + binned.scatter_add_(-1, offsets, alpha) @ self.offset_value
+        if offsets is not None:  # + sum_j alpha_ij E^V[o_ij]
+            message = message + binned_offset_values(alpha, offsets, self.offset_value)
         return message, alpha
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -195,10 +236,24 @@ class TarMACMessenger(_Messenger):
     ``c_i^R``. Each round has its own parameters. Inactive receivers get exactly 0.
     ``init="orthogonal"`` (default) makes the value path (``W_v^r``, ``W_u^r``) orthogonal.
 
+    With ``relative_position=c`` (beyond TarMAC's paper, whose messages carry no position;
+    the extension of :class:`AttentionMessenger`, Shaw et al. 2018) every round's
+    signatures and values also carry the sender's offset ``o_ij = clip(p_j - p_i, -c, c)``
+    per axis, from per-round tables ``E^K_r`` ``((2c+1)^2, d_k)`` and ``E^V_r``
+    ``((2c+1)^2, d_msg)``: ``alpha_ij = softmax_j(q_i . (k_j + E^K_r[o_ij]) / sqrt(d_k))``
+    and ``c_i^r = sum_j alpha_ij (v_j + E^V_r[o_ij])``. The offset rows are one
+    ``(*B, N, N)`` index (:func:`pairwise_offset_row`), the key term one ``(N, (2c+1)^2)``
+    product and the value term the weights binned by offset times ``E^V_r``.
+
     Keys:
-        in: ``z_obs`` ``(*B, N, d)``, ``active`` bool ``(*B, N)`` (optional), and with
-        ``use_neighbours`` ``neighbours`` ``(*B, N, k)``, ``neighbour_mask`` ``(*B, N, k)``.
+        in: ``z_obs`` ``(*B, N, d)``, ``active`` bool ``(*B, N)`` (optional), with
+        ``use_neighbours`` ``neighbours`` ``(*B, N, k)``, ``neighbour_mask`` ``(*B, N, k)``,
+        and with ``relative_position`` ``position`` int64 ``(*B, N, 2)`` (the last in_key).
         out: ``message`` ``(*B, N, d_msg)``.
+
+    Args:
+        relative_position: ``c``, the clip of the sender offsets (see above), or None
+            (TarMAC's paper). The tables start at ``N(0, 1/d_k)`` and ``N(0, 1/d_msg)``.
     """
 
     def __init__(
@@ -209,19 +264,24 @@ class TarMACMessenger(_Messenger):
         rounds: int = 2,
         use_neighbours: bool = False,
         init: str = CommConfig.message_init,
+        relative_position: int | None = CommConfig.relative_position,
         *,
         in_keys: Sequence[NestedKey] = (
             keys.Z_OBS,
             keys.ACTIVE,
             keys.NEIGHBOURS,
             keys.NEIGHBOUR_MASK,
+            keys.POSITION,
         ),
         out_keys: Sequence[NestedKey] = (keys.MESSAGE,),
     ) -> None:
         if rounds < 1:
             raise ValueError(f"rounds must be >= 1, got rounds={rounds!r}")
-        in_keys = list(in_keys) if use_neighbours else list(in_keys)[:2]
-        super().__init__(in_keys, out_keys)
+        check_offset_clip(relative_position)
+        in_keys = list(in_keys)
+        chosen = in_keys[:2] + (in_keys[2:4] if use_neighbours else [])
+        super().__init__(chosen + (in_keys[4:5] if relative_position is not None else []),
+                         out_keys)
         d_msg = d_msg or d
         d_k = d_k or d
         self.d_k = d_k
@@ -232,6 +292,12 @@ class TarMACMessenger(_Messenger):
         self.w_v = nn.ModuleList(nn.Linear(d, d_msg, bias=False) for _ in range(rounds))
         self.w_u = nn.ModuleList(nn.Linear(d_msg, d, bias=False) for _ in range(rounds - 1))
         init_message_layers((*self.w_v, *self.w_u), init)  # the value path, as for attention
+        self.relative_position = relative_position
+        if relative_position is not None:
+            self.offset_key = nn.ParameterList(
+                offset_table(relative_position, d_k) for _ in range(rounds))
+            self.offset_value = nn.ParameterList(
+                offset_table(relative_position, d_msg) for _ in range(rounds))
 
     def allowed(
         self,
@@ -259,11 +325,20 @@ class TarMACMessenger(_Messenger):
             allowed = self.allowed(active, nbrs, nmask)
         else:
             allowed = self.allowed(active)
+        offsets = None
+        if self.relative_position is not None:  # (*B, N, N) rows of E^K_r / E^V_r
+            offsets = pairwise_offset_row(tensordict.get(self.in_keys[-1]),
+                                          self.relative_position)
         scale = 1.0 / math.sqrt(self.d_k)
         for r in range(self.rounds):
             query, key, value = self.w_q[r](h), self.w_k[r](h), self.w_v[r](h)
-            alpha = masked_softmax((query @ key.transpose(-1, -2)) * scale, allowed)
+            scores = query @ key.transpose(-1, -2)  # (*B, N, N)
+            if offsets is not None:  # + q_i . E^K_r[o_ij]
+                scores = scores + offset_scores(query, offsets, self.offset_key[r])
+            alpha = masked_softmax(scores * scale, allowed)
             message = alpha @ value  # (*B, N, d_msg)
+            if offsets is not None:  # + sum_j alpha_ij E^V_r[o_ij]
+                message = message + binned_offset_values(alpha, offsets, self.offset_value[r])
             if r < self.rounds - 1:
                 h = h + torch.tanh(self.w_u[r](message))
         tensordict.set(self.out_keys[0], message)
@@ -280,10 +355,25 @@ class IC3NetAggregator(_Messenger):
     bias-free linear map (IC3Net's communication matrix; ``project=False`` drops it).
     Linear in ``N``: the sum over senders is a total minus the receiver's own term.
 
+    With ``relative_position=c`` (beyond IC3Net's paper, whose mean carries no position;
+    the extension of :class:`AttentionMessenger`, Shaw et al. 2018) each sender's term
+    also carries the embedding of its offset ``o_ij = clip(p_j - p_i, -c, c)`` per axis,
+    from a learned table ``E^V`` ``((2c+1)^2, d_msg)``::
+
+        Msg_i = C( g_i * sum_{j != i, active} g_j h_j / max(N_alive - 1, 1) )
+                + g_i * sum_{j != i, active} g_j E^V[o_ij] / max(N_alive - 1, 1)
+
+    The offset term is the ``(*B, N, N)`` mean weights binned by offset times ``E^V``
+    (memory ``O(N^2)`` per environment, as TarMAC's).
+
     Keys:
         in: ``z_obs`` ``(*B, N, d)``, ``gate`` ``(*B, N, 1)``, ``active`` bool ``(*B, N)``
-        (optional).
+        (optional), and with ``relative_position`` ``position`` int64 ``(*B, N, 2)``.
         out: ``message`` ``(*B, N, d_msg)``.
+
+    Args:
+        relative_position: ``c``, the clip of the sender offsets (see above), or None
+            (IC3Net's paper). The table starts at ``N(0, 1/d_msg)``.
     """
 
     def __init__(
@@ -292,30 +382,53 @@ class IC3NetAggregator(_Messenger):
         d_msg: int | None = None,
         project: bool = True,
         init: str = CommConfig.message_init,
+        relative_position: int | None = CommConfig.relative_position,
         *,
-        in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.GATE, keys.ACTIVE),
+        in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.GATE, keys.ACTIVE, keys.POSITION),
         out_keys: Sequence[NestedKey] = (keys.MESSAGE,),
     ) -> None:
-        super().__init__(in_keys, out_keys)
+        check_offset_clip(relative_position)
+        super().__init__(list(in_keys)[: 3 if relative_position is None else 4], out_keys)
         d_msg = d_msg or d
         if not project and d_msg != d:
             raise ValueError(f"project=False needs d_msg == d, got d_msg={d_msg}, d={d}")
         self.comm = nn.Linear(d, d_msg, bias=False) if project else nn.Identity()
         init_message_layers((self.comm,) if project else (), init)
+        self.relative_position = relative_position
+        if relative_position is not None:
+            self.offset_value = offset_table(relative_position, d_msg)
 
-    def aggregate(self, h: torch.Tensor, gate: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
-        """``h`` ``(*B, N, d)``, ``gate`` ``(*B, N, 1)``, ``active`` bool ``(*B, N)`` -> Msg."""
+    def aggregate(
+        self,
+        h: torch.Tensor,
+        gate: torch.Tensor,
+        active: torch.Tensor,
+        position: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """``h`` ``(*B, N, d)``, ``gate`` ``(*B, N, 1)``, ``active`` bool ``(*B, N)`` (and
+        with ``relative_position``, ``position`` int64 ``(*B, N, 2)``) -> Msg."""
         on = gate * active.unsqueeze(-1).to(h.dtype)  # (*B, N, 1)
         sent = on * h
         others = sent.sum(-2, keepdim=True) - sent
         n_alive = active.sum(-1, keepdim=True).unsqueeze(-1).to(h.dtype)  # (*B, 1, 1)
-        return self.comm(on * others / (n_alive - 1).clamp_min(1))
+        denominator = (n_alive - 1).clamp_min(1)
+        message = self.comm(on * others / denominator)
+        if self.relative_position is not None:
+            if position is None:
+                raise ValueError("relative_position needs the agents' positions")
+            # w_ij = g_i g_j / max(N_alive - 1, 1) for j != i: the mean's weights (*B, N, N)
+            eye = torch.eye(h.shape[-2], dtype=torch.bool, device=h.device)
+            weights = torch.where(eye, 0.0, on * on.transpose(-1, -2) / denominator)
+            rows = pairwise_offset_row(position, self.relative_position)
+            message = message + binned_offset_values(weights, rows, self.offset_value)
+        return message
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         h = tensordict.get(self.in_keys[0])
         gate = tensordict.get(self.in_keys[1])
         active = active_mask(tensordict, self.in_keys[2], h.shape[:-1])
-        tensordict.set(self.out_keys[0], self.aggregate(h, gate, active))
+        position = tensordict.get(self.in_keys[3]) if self.relative_position is not None else None
+        tensordict.set(self.out_keys[0], self.aggregate(h, gate, active, position))
         return tensordict
 
 
