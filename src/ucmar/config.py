@@ -117,9 +117,9 @@ class CommConfig:
     gate_detach: bool = True  # the student gate reads z_obs without gradient (G_phi only)
     gate_mode: str = "straight_through"  # straight_through (hard g, ST gradient) | soft (g_hat)
     message_init: str = "orthogonal"  # orthogonal (live message path) | default (PyTorch's)
-    # attention, tarmac, ic3net (not none): clip c of the sender offsets embedded in the
-    # messages (beyond the papers: Shaw et al. 2018's relative positions); null: the papers'
-    # position-free messages
+    # attention, tarmac, ic3net: clip c of the sender offsets embedded in the messages (beyond
+    # the papers: Shaw et al. 2018's relative positions); null: the papers' position-free
+    # messages. No effect with messenger=none, which sends nothing (as the selector's options)
     relative_position: int | None = None
     rounds: int = 2  # TarMAC rounds
     # the strategy's own recurrent cell (the recurrent IC3Net / TarMAC of their papers):
@@ -360,10 +360,6 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if offset_clip is not None:
         if not isinstance(offset_clip, int) or isinstance(offset_clip, bool) or offset_clip < 1:
             bad("comm.relative_position", offset_clip, "null or an integer >= 1")
-        if cfg.comm.messenger == "none":
-            bad("comm.relative_position", offset_clip,
-                "null with comm.messenger='none' (the none messenger sends nothing, so there "
-                "is no message to carry sender offsets)")
     for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "algo.gamma", "algo.gae_lambda",
                  "env.reward.gamma"):
         value = _get(cfg, path)

@@ -340,6 +340,12 @@ def test_relative_position_config_builds_a_policy_that_reads_positions(name, age
         assert not torch.allclose(td_moved.get(keys.MESSAGE)[:, 1:], message[:, 1:])
 
 
-def test_relative_position_is_refused_for_the_none_messenger():
-    with pytest.raises(ValueError, match="relative_position=3.*'none' sends nothing"):
-        build_strategy("none", relative_position=3)
+def test_relative_position_has_no_effect_with_the_none_messenger(agent_td):
+    """A preset that sets the clip (learn_comm) still runs comm=none: no message, so the
+    clip is moot and the message stays exactly 0 however the agents stand."""
+    torch.manual_seed(0)
+    parts = build_strategy("none", relative_position=3)
+    positions = torch.tensor([[[0, 0], [1, 2], [2, 1], [3, 3]]] * 2)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = parts.actor(agent_td(batch=(2,), n=4, positions=positions, seed=3))
+    assert torch.equal(td.get(keys.MESSAGE), torch.zeros_like(td.get(keys.MESSAGE)))

@@ -169,8 +169,6 @@ def test_launchers_compose(launcher, target):
     ("comm.selector.top_k=0", "comm.selector.top_k=0"),
     ("comm.tau_g=1.5", "comm.tau_g=1.5"),
     ("comm.relative_position=0", "comm.relative_position=0.*integer >= 1"),
-    ("comm=none comm.relative_position=3",
-     "comm.relative_position=3.*messenger='none'.*sends nothing"),
     ("comm.gate_p=-0.1", "comm.gate_p=-0.1"),
     ("algo.total_frames=0", "algo.total_frames=0"),
     ("env.family=forest", "'forest'.*one of \\['benchmark_mazes', 'benchmark_random', 'file', 'mazes', 'random', 'warehouse'\\]"),
@@ -184,11 +182,12 @@ def test_bad_values_are_refused_with_the_value_and_the_choices(override, message
 
 
 @pytest.mark.parametrize("comm", ["ucmar", "always", "tarmac", "ic3net", "tarmac_rnn",
-                                  "ic3net_rnn"])
-def test_relative_position_is_accepted_by_every_messenger_that_sends(comm):
+                                  "ic3net_rnn", "none"])
+def test_relative_position_is_accepted_by_every_messenger(comm):
+    """Every messenger that sends embeds the offsets; none accepts the clip as moot."""
     cfg = validate(to_dataclass(compose_cfg([f"comm={comm}", "comm.relative_position=3",
                                              "run_dir=."])))
-    assert cfg.comm.relative_position == 3 and cfg.comm.messenger != "none"
+    assert cfg.comm.relative_position == 3
 
 
 def test_unknown_key_is_refused():

@@ -79,11 +79,8 @@ def _make_messenger(messenger: str, d: int, d_msg: int, rounds: int,
                     relative_position: int | None = CommConfig.relative_position,
                     ) -> TensorDictModuleBase:
     """The messenger named ``messenger`` (one of :data:`ucmar.config.MESSENGERS`); every
-    one but ``none`` takes the offset clip ``relative_position``."""
-    if messenger == "none":
-        if relative_position is not None:
-            raise ValueError(f"relative_position={relative_position!r} needs a messenger that "
-                             "sends messages; messenger='none' sends nothing")
+    one but ``none`` (which sends nothing) uses the offset clip ``relative_position``."""
+    if messenger == "none":  # no message, so no sender offsets: relative_position is moot
         return ZeroMessenger(d_msg)
     if messenger == "attention":
         return AttentionMessenger(d, d_msg=d_msg, init=init,
@@ -147,7 +144,7 @@ def build_actor(
         relative_position: the messenger's offset clip ``c`` (sender offsets in the
             messages, beyond the papers: see :class:`AttentionMessenger`,
             :class:`TarMACMessenger`, :class:`IC3NetAggregator`), or None (the papers);
-            refused with ``messenger="none"``. The messengers read ``position``, which the
+            no effect with ``messenger="none"``, which sends nothing. The messengers read ``position``, which the
             env always provides.
         rounds: TarMAC rounds.
         radius, top_k, distance: :class:`NeighbourSelector` options.
