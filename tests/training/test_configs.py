@@ -45,6 +45,8 @@ TASK_PRESETS = {
        for fam, steps in (("random", 64), ("mazes", 128), ("warehouse", 64))},
     "pogema_benchmark_random": dict(comm="ucmar", family="benchmark_random", on_target="nothing",
                                     max_steps=128, collision_system="soft", observation="guided"),
+    "learn_comm": dict(comm="ucmar", family="warehouse", on_target="finish", max_steps=64,
+                       collision_system="priority", observation="guided"),
 }
 
 
@@ -67,6 +69,17 @@ def test_task_preset_takes_another_strategy():
     cfg = to_dataclass(compose_cfg(["+experiment=pogema_benchmark_random", "comm=none",
                                     "run_dir=."]))
     assert (cfg.comm.name, cfg.env.family, cfg.env.num_agents) == ("none", "benchmark_random", 32)
+
+
+@pytest.mark.parametrize("comm", sorted(p.stem for p in (CONF / "comm").glob("*.yaml")))
+def test_learn_comm_is_learn_warehouse8_with_sender_offsets_for_every_strategy(comm):
+    """learn_comm = learn_warehouse8 + comm.relative_position=5, and every strategy runs on
+    it (the clip is moot for none)."""
+    cfg = validate(to_dataclass(compose_cfg(["+experiment=learn_comm", f"comm={comm}",
+                                             "run_dir=."])))
+    base = validate(to_dataclass(compose_cfg(["+experiment=learn_warehouse8", f"comm={comm}",
+                                              "comm.relative_position=5", "run_dir=."])))
+    assert cfg.comm.relative_position == 5 and cfg == base
 
 
 def test_every_comm_config_names_a_registered_strategy():
