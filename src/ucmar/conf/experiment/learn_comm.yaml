@@ -4,8 +4,8 @@
 # messages that say where their sender stands (comm.relative_position=5, beyond the
 # papers: Shaw et al. 2018's relative positions in every messenger, docs/components.md).
 # Here always-on beats no communication on SR and ES, 5 seeds (docs/results.md, "A setting
-# where communication is needed"); without the offsets it does not. ucmar is the strategy; comm=none (for which the clip is
-# moot) and the others override it.
+# where communication is needed"); without the offsets it does not. ucmar is the
+# strategy; comm=none (for which the clip is moot) and the others override it.
 defaults:
   - learn_warehouse8
   - _self_
