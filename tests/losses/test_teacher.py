@@ -72,6 +72,24 @@ def test_percentile_target_over_valid_agents():
     assert y.tolist() == [0.0, 0.0, 1.0, 1.0, 1.0]
 
 
+def test_magnitude_target_counts_a_message_that_moves_the_entropy_either_way():
+    dh = torch.tensor([0.3, -0.5, 0.05, -0.02, 0.0, -0.9])
+    has = torch.tensor([True, True, True, True, True, False])
+    # |dH| > 0.1: 0.3 and -0.5; the last agent has no neighbour, so 0 whatever its dH
+    y = gate_targets(dh, has, target="magnitude", eps=0.1)
+    assert y.tolist() == [1.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+    # percentile over the valid |dH| = (0.3, 0.5, 0.05, 0.02, 0.0): the median is 0.05
+    y = gate_targets(dh, has, target="magnitude", percentile=50)
+    assert y.tolist() == [1.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+    # 25th percentile of (0, 0.02, 0.05, 0.3, 0.5) = 0.02 (position 1): 0.05 is now above
+    y = gate_targets(dh, has, target="magnitude", percentile=25)
+    assert y.tolist() == [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]
+    # the binary target at the same percentile of dH itself (-0.5, -0.02, 0, 0.05, 0.3):
+    # 25th = -0.02, so only the positive side and 0 pass, never -0.5
+    y = gate_targets(dh, has, target="binary", percentile=25)
+    assert y.tolist() == [1.0, 0.0, 1.0, 0.0, 1.0, 0.0]
+
+
 def test_action_flip_target():
     logits_obs = torch.tensor([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     logits_full = torch.tensor([[0.0, 1.0], [2.0, 0.0], [0.0, 1.0]])
@@ -157,6 +175,9 @@ def test_teacher_options_validated_and_binary_only_options_unused_elsewhere():
     flip = TeacherGateLoss(lambda z: z, lambda z, m: z, target="action_flip", percentile=75,
                            class_balanced=True)
     assert flip.percentile is None and flip.class_balanced is True
+    magnitude = TeacherGateLoss(lambda z: z, lambda z, m: z, target="magnitude", percentile=75,
+                                class_balanced=True)
+    assert magnitude.percentile == 75 and magnitude.class_balanced is True
 
 
 def test_teacher_on_the_ucmar_actor_trains_only_the_gate():

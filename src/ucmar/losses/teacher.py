@@ -66,6 +66,10 @@ def gate_targets(
     - ``"soft"``: ``y = sigmoid(dH / eta)`` (Eq. 30).
     - ``"action_flip"``: ``y = 1[argmax pi_obs != argmax pi_fuse]`` (DCC-style); needs
       ``logits_obs`` and ``logits_full`` with one more (action) dim than ``dh``.
+    - ``"magnitude"`` (beyond the paper): ``y = 1[|dH| > eps]``, or with ``percentile`` above
+      that percentile of ``|dH|``: the message moves the top-2 entropy either way, so a
+      message that makes the policy less sure (``dH < 0``, e.g. a neighbour about to take
+      the cell ahead) counts as one that matters.
 
     Agents without a neighbour get ``y = 0`` (nothing to gain from an empty message).
     """
@@ -78,9 +82,11 @@ def gate_targets(
     if has_neighbour is not None:
         has_neighbour = has_neighbour.to(torch.bool).expand_as(dh)
         valid = valid & has_neighbour
-    if target == "binary":
-        threshold = eps if percentile is None else _masked_quantile(dh, valid, percentile / 100.0)
-        y = (dh > threshold).to(dh.dtype)
+    if target in ("binary", "magnitude"):
+        score = dh if target == "binary" else dh.abs()
+        threshold = eps if percentile is None else _masked_quantile(score, valid,
+                                                                    percentile / 100.0)
+        y = (score > threshold).to(dh.dtype)
     elif target == "soft":
         if eta <= 0:
             raise ValueError(f"eta must be > 0, got eta={eta!r}")
@@ -161,10 +167,10 @@ class TeacherGateLoss(TensorDictModuleBase):
         fusion: the fusion (a module with ``fuse(z, m)``, e.g. :class:`MessageFusion`, or any
             callable ``(z, m) -> z_fuse``).
         target, eps, eta, percentile: see :func:`gate_targets`; ``percentile`` is used by
-            ``target="binary"`` only (as ``eta`` by ``"soft"`` only), so that the experiment
+            ``target="binary"`` and ``"magnitude"`` only (as ``eta`` by ``"soft"`` only), so that the experiment
             default (``comm.teacher.percentile``) does not stand in the way of another target.
         class_balanced: see :func:`gate_loss`; binary targets (``"binary"``,
-            ``"action_flip"``) only, unused for ``"soft"``.
+            ``"action_flip"``, ``"magnitude"``) only, unused for ``"soft"``.
 
     The defaults here are the paper's Eq. 29 (``eps = 0``); the experiments' default
     target is :class:`~ucmar.config.TeacherConfig`'s (docs/components.md).
@@ -207,7 +213,7 @@ class TeacherGateLoss(TensorDictModuleBase):
         self.target = target
         self.eps = eps
         self.eta = eta
-        self.percentile = percentile if target == "binary" else None
+        self.percentile = percentile if target in ("binary", "magnitude") else None
         self.class_balanced = class_balanced and target != "soft"
 
     def _active(self, tensordict: TensorDictBase, lead: torch.Size) -> torch.Tensor:
