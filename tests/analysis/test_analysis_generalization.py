@@ -36,6 +36,16 @@ def test_ood_env_is_the_target_preset_with_the_trained_agent_count(make_run):
         "mazes", 6, 13, 64)
 
 
+def test_ood_env_keeps_what_the_network_reads(make_run):
+    """A guided policy with a 7x7 view is evaluated with guidance and that view elsewhere
+    (else its checkpoint cannot run there); the map and horizon stay the target's."""
+    run = Run.load(make_run("ucmar", "warehouse", 0, {"success_rate": [1.0]},
+                            env={"observation": "guided", "obs_radius": 3, "max_steps": 96}))
+    env = G.ood_env(run, "random")
+    assert (env["family"], env["observation"], env["obs_radius"], env["size"],
+            env["max_steps"], env["num_agents"]) == ("random", "guided", 3, 12, 64, 8)
+
+
 def test_scaled_env_keeps_agent_density(make_run):
     run = Run.load(make_run("ucmar", "random", 0, {"success_rate": [1.0]}))  # 12x12, 8 agents
     env = G.scaled_env(run, 32)

@@ -9,7 +9,9 @@
 
 **OOD (Fig. 7).** Every run of ``methods`` trained on a family (``train_families``, default
 all) is evaluated on each target family other than its own: the target's preset
-(``conf/env/<target>.yaml``) with the run's agent count. One radar per (trained ->
+(``conf/env/<target>.yaml``) with the run's agent count and the run's observation
+(``observation``, ``obs_radius``: what the network reads, which the map family does not
+set). One radar per (trained ->
 evaluated) pair, oriented as in Fig. 4 (larger = better on every axis).
 
 **Zero-shot scaling (Table 1).** Every run of ``scaling_methods`` trained with
@@ -82,9 +84,16 @@ def normalise_env(env: dict) -> dict:
     return asdict(to_dataclass({"env": copy.deepcopy(env)}).env)
 
 
+OWN_ENV_FIELDS = ("num_agents", "observation", "obs_radius")
+"""What an OOD target env takes from the trained run: the team size and what the network
+reads (a guided policy is evaluated with guidance on every family)."""
+
+
 def ood_env(run, target: str) -> dict:
-    """The target family's preset (``conf/env/<target>.yaml``) with the run's agent count."""
-    return asdict(replace(env_preset(target), num_agents=run.num_agents))
+    """The target family's preset (``conf/env/<target>.yaml``) with the run's
+    :data:`OWN_ENV_FIELDS`."""
+    own = normalise_env(run.env)
+    return asdict(replace(env_preset(target), **{k: own[k] for k in OWN_ENV_FIELDS}))
 
 
 def scaled_env(run, num_agents: int, mode: str = "auto") -> dict:
