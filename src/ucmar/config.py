@@ -116,6 +116,9 @@ class CommConfig:
     tau_g: float = 0.5  # hard-gate threshold at execution (Eq. 21)
     gate_detach: bool = True  # the student gate reads z_obs without gradient (G_phi only)
     gate_mode: str = "straight_through"  # straight_through (hard g, ST gradient) | soft (g_hat)
+    # student gate only: collection also opens a closed gate with this probability (beyond
+    # the paper; replayed in the loss, never at execution); 0: the paper's gate
+    gate_explore: float = 0.0
     message_init: str = "orthogonal"  # orthogonal (live message path) | default (PyTorch's)
     # attention, tarmac, ic3net: clip c of the sender offsets embedded in the messages (beyond
     # the papers: Shaw et al. 2018's relative positions); null: the papers' position-free
@@ -360,7 +363,7 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if offset_clip is not None:
         if not isinstance(offset_clip, int) or isinstance(offset_clip, bool) or offset_clip < 1:
             bad("comm.relative_position", offset_clip, "null or an integer >= 1")
-    for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "algo.gamma", "algo.gae_lambda",
+    for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "comm.gate_explore", "algo.gamma", "algo.gae_lambda",
                  "env.reward.gamma"):
         value = _get(cfg, path)
         if value is None and path == "env.reward.gamma":  # null: algo.gamma

@@ -280,14 +280,18 @@ def test_mlp_encoder_option_builds_an_actor_of_the_same_interface(agent_td):
         ObservationEncoder(kind="rnn")
 
 
-@pytest.mark.parametrize("name", ["random", "ic3net"])
+@pytest.mark.parametrize("name", ["random", "ic3net", "ucmar_explore"])
 def test_a_stock_clip_ppo_loss_replays_the_stochastic_gates(name, toy_env_cls):
     """Replay is in the data: TorchRL's own ClipPPOLoss (which knows nothing of ucmar's gates)
-    recomputes the collected forward pass, so every ratio on the rollout's own data is 1."""
+    recomputes the collected forward pass, so every ratio on the rollout's own data is 1.
+    ``ucmar_explore``: the student gate with exploration (comm.gate_explore) draws too."""
     from torchrl.objectives import ClipPPOLoss
 
     torch.manual_seed(0)
-    parts = build_strategy(name, **SMALL, **({"radius": None} if name == "random" else {}))
+    if name == "ucmar_explore":  # tau_g 0.99: closed but where exploration opens it
+        parts = build_strategy("ucmar", **SMALL, radius=None, gate_explore=0.5, tau_g=0.99)
+    else:
+        parts = build_strategy(name, **SMALL, **({"radius": None} if name == "random" else {}))
     env = toy_env_cls(n_agents=4, max_steps=4)
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         rollout = env.rollout(6, parts.actor, break_when_any_done=False)

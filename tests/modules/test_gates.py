@@ -304,3 +304,38 @@ def test_straight_through_gradient_reaches_g_hat_by_hand():
     assert d_g_hat == pytest.approx(0.192209 + 0.342256 - 0.393224 + 0.419974, abs=1e-5)
     assert g_hat.grad.item() == pytest.approx(d_g_hat, rel=1e-5)
     assert gate.net[-1].bias.grad.item() == pytest.approx(d_g_hat * s * (1 - s), rel=1e-5)
+
+
+def test_student_gate_exploration_opens_closed_gates_in_training_and_replays():
+    """explore=eps: collection opens a closed gate with probability eps (gate = max(g, e)),
+    a stored transition replays its e, execution has e = 0; eps = 0 keeps the paper's keys."""
+    gate = StudentGate(d=4, hidden=3, explore=0.25)
+    with torch.no_grad():  # g_hat = sigmoid(-5) < 0.5: every student decision is closed
+        gate.net[-1].weight.zero_()
+        gate.net[-1].bias.fill_(-5.0)
+    z = torch.randn(1, 2000, 4)
+    torch.manual_seed(0)
+    with set_exploration_type(ExplorationType.RANDOM):
+        collected = gate(z_td(z))
+    opened = collected.get(keys.GATE_EXPLORE)
+    # Bernoulli(0.25) over 2000 agents: mean 0.25, sd sqrt(0.25 * 0.75 / 2000) = 0.0097
+    assert abs(opened.mean().item() - 0.25) < 0.04
+    assert torch.equal(collected.get(keys.GATE), opened)  # max(0, e) = e
+    # the straight-through weight: value max(g, e), gradient through g_hat
+    assert torch.equal(collected.get(keys.GATE_WEIGHT).detach(), opened)
+    for seed in (1, 2):  # a stored transition: its own e, whatever the random stream or mode
+        torch.manual_seed(seed)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            replay = gate(as_transition(collected))
+        assert torch.equal(replay.get(keys.GATE), opened)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):  # execution: the hard gate only
+        executed = gate(z_td(z))
+    assert executed.get(keys.GATE).eq(0).all() and executed.get(keys.GATE_EXPLORE).eq(0).all()
+    with torch.no_grad():  # an open student gate stays open, explored or not
+        gate.net[-1].bias.fill_(5.0)
+    with set_exploration_type(ExplorationType.RANDOM):
+        assert gate(z_td(z)).get(keys.GATE).eq(1).all()
+    paper = StudentGate(d=4, hidden=3)
+    assert keys.GATE_EXPLORE not in paper.out_keys and len(paper.in_keys) == 2
+    with pytest.raises(ValueError, match="explore"):
+        StudentGate(d=4, explore=1.5)

@@ -59,7 +59,8 @@ class ActorParts:
 
 def _make_gate(gate: str, d: int, gate_value: float, gate_p: float, tau_g: float,
                gate_detach: bool = True,
-               gate_mode: str = CommConfig.gate_mode) -> TensorDictModuleBase:
+               gate_mode: str = CommConfig.gate_mode,
+               gate_explore: float = CommConfig.gate_explore) -> TensorDictModuleBase:
     """The gate named ``gate`` (one of :data:`ucmar.config.GATES`)."""
     if gate == "constant":
         return ConstantGate(gate_value)
@@ -67,7 +68,7 @@ def _make_gate(gate: str, d: int, gate_value: float, gate_p: float, tau_g: float
         return RandomGate(gate_p)
     if gate == "student":
         return StudentGate(d, hidden=d, threshold=tau_g, detach_input=gate_detach,
-                           mode=gate_mode)
+                           mode=gate_mode, explore=gate_explore)
     if gate == "ic3net":
         return IC3NetGate(d)
     raise ValueError(f"gate={gate!r} is not valid; expected one of {list(GATES)}")
@@ -102,6 +103,7 @@ def build_actor(
     tau_g: float = CommConfig.tau_g,
     gate_detach: bool = CommConfig.gate_detach,
     gate_mode: str = CommConfig.gate_mode,
+    gate_explore: float = CommConfig.gate_explore,
     message_init: str = CommConfig.message_init,
     relative_position: int | None = CommConfig.relative_position,
     rounds: int = CommConfig.rounds,
@@ -139,6 +141,8 @@ def build_actor(
         gate_mode: the student gate's weight, ``"straight_through"`` (the hard ``g`` with a
             straight-through gradient, in training and execution) or ``"soft"`` (``g_hat``
             in training, ``g`` in execution); see :class:`StudentGate`.
+        gate_explore: the student gate's exploration probability in collection (replayed in
+            the loss, 0 at execution); see :class:`StudentGate`.
         message_init: ``"orthogonal"`` or ``"default"``, the init of the messenger's value
             path and of the fusion (:mod:`ucmar.modules.message_init`).
         relative_position: the messenger's offset clip ``c`` (sender offsets in the
@@ -172,7 +176,8 @@ def build_actor(
     encoder = ObservationEncoder(in_channels, obs_size, d, conv_channels, kind=encoder_kind)
     core = RecurrentCore(d, cell=recurrent) if recurrent is not None else None
     if gate_module is None:
-        gate_module = _make_gate(gate, d, gate_value, gate_p, tau_g, gate_detach, gate_mode)
+        gate_module = _make_gate(gate, d, gate_value, gate_p, tau_g, gate_detach, gate_mode,
+                                 gate_explore)
     needs_selector = messenger == "attention" or (messenger == "tarmac" and tarmac_neighbours)
     if messenger_module is None:
         messenger_module = _make_messenger(messenger, d, message_dim, rounds, tarmac_neighbours,

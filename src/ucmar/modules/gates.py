@@ -131,9 +131,20 @@ class StudentGate(_Gate):
       resolved. Inside a TorchRL loss (``DETERMINISTIC``) the weight is then ``g`` while
       the rollout used ``g_hat``: the behaviour before the fix, kept as an option.
 
+    Exploration (``explore = eps > 0``, beyond the paper). A gate trained only on what its
+    teacher says can lock itself shut: where it is closed the policy never learns to read
+    messages, so the teacher's counterfactual ``dH`` there stays small and keeps it closed.
+    With ``eps`` the collector (training, ``RANDOM``) also opens each closed gate with
+    probability ``eps``: ``gate = max(g, e)``, ``e ~ Bernoulli(eps)`` per agent-step, stored
+    as ``gate_explore`` and replayed on a stored transition (as :class:`RandomGate` replays
+    its draw), so the loss recomputes the forward that acted. The weight is then
+    ``max(g, e) + (g_hat - sg(g_hat))``. In execution ``e = 0``: the hard gate alone.
+
     Keys:
-        in: ``z_obs`` ``(*B, N, d)``, ``active`` bool ``(*B, N)`` (optional).
-        out: ``gate_prob``, ``gate``, ``gate_weight``, each ``(*B, N, 1)``.
+        in: ``z_obs`` ``(*B, N, d)``, ``active`` bool ``(*B, N)`` (optional); with
+        ``explore``, ``("next", "agents", "reward")`` and ``gate_explore`` (replay).
+        out: ``gate_prob``, ``gate``, ``gate_weight``, each ``(*B, N, 1)``; with ``explore``
+        also ``gate_explore`` ``(*B, N, 1)``.
 
     Args:
         d: size of ``z_obs``.
@@ -146,6 +157,8 @@ class StudentGate(_Gate):
             encoder. With ``False`` the teacher's near-coin-flip targets early in training
             reach the shared encoder and slowed learning badly (docs/results.md).
         mode: ``"straight_through"`` or ``"soft"`` (:data:`ucmar.config.GATE_MODES`).
+        explore: ``eps``, the probability that collection opens a closed gate (above);
+            0 (default): the paper's gate.
     """
 
     def __init__(
@@ -156,11 +169,19 @@ class StudentGate(_Gate):
         hard: bool | None = None,
         detach_input: bool = True,
         mode: str = CommConfig.gate_mode,
+        explore: float = CommConfig.gate_explore,
         *,
-        in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE),
-        out_keys: Sequence[NestedKey] = _GATE_KEYS,
+        in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE, _TRANSITION),
+        out_keys: Sequence[NestedKey] = (*_GATE_KEYS, keys.GATE_EXPLORE),
     ) -> None:
+        if not 0.0 <= explore <= 1.0:
+            raise ValueError(f"explore must lie in [0, 1], got explore={explore!r}")
+        # without exploration the paper's keys only: no replay key read, no extra output
+        in_keys, out_keys = list(in_keys), list(out_keys)
+        if explore == 0.0:
+            in_keys, out_keys = in_keys[:2], out_keys[:3]
         super().__init__(in_keys, out_keys)
+        self.explore = float(explore)
         if not 0.0 <= threshold <= 1.0:
             raise ValueError(f"threshold must lie in [0, 1], got threshold={threshold!r}")
         if mode not in GATE_MODES:
@@ -179,8 +200,22 @@ class StudentGate(_Gate):
         z = tensordict.get(self.in_keys[0])
         prob = self.prob(z)
         gate = (prob > self.threshold).to(prob.dtype)
-        return self._write(tensordict, prob, gate, self.weight(prob, gate),
-                           self._active(tensordict, z))
+        active = self._active(tensordict, z)
+        if self.explore > 0.0:
+            opened = self.exploration(tensordict, prob)
+            tensordict.set(self.out_keys[3], opened * active)
+            gate = torch.maximum(gate, opened)
+        return self._write(tensordict, prob, gate, self.weight(prob, gate), active)
+
+    def exploration(self, tensordict: TensorDictBase, prob: torch.Tensor) -> torch.Tensor:
+        """``e`` ``(*B, N, 1)``: the stored draw on a stored transition, a fresh
+        ``Bernoulli(explore)`` draw in training, zeros in execution."""
+        stored = tensordict.get(self.out_keys[3], None)
+        if stored is not None and tensordict.get(self.in_keys[2], None) is not None:
+            return stored
+        if execution_mode(self.hard):
+            return torch.zeros_like(prob)
+        return torch.bernoulli(torch.full_like(prob, self.explore))
 
     def weight(self, prob: torch.Tensor, gate: torch.Tensor) -> torch.Tensor:
         """``gate_weight`` from ``g_hat`` and ``g`` (see the class docstring)."""
