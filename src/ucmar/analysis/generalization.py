@@ -392,8 +392,9 @@ def main(argv=None):
                                        f"= {RADAR_FLOOR} + {1 - RADAR_FLOOR:g} x (v - worst)"
                                        " / (best - worst) among the methods shown")
         sections.append("## Fig. 7: out-of-distribution map families\n\n"
-                        f"Targets: each family's preset (conf/env) with the trained agent "
-                        f"count. Evaluations read from cache: {counts['cached']}, computed: "
+                        "Targets: each family's preset (conf/env) with the trained run's "
+                        f"{', '.join(OWN_ENV_FIELDS)}. Evaluations read from cache: "
+                        f"{counts['cached']}, computed: "
                         f"{counts['evaluated']}."
                         + (f"\n\n![ood]({png.name})" if png else "\n\nNothing to show.")
                         + "\n\n" + "\n".join(secs))
