@@ -14,7 +14,12 @@ run's ``results.json``.
         [--temperature 1.0]
 
 ``--temperature T`` samples both ways from ``softmax(logits / T)`` (T > 1: more random
-actions), to see how much of a difference is the policy's randomness.
+actions), to see how much of a difference is the policy's randomness. ``--held open``
+holds every active receiver's gate open instead (``gate_weight = 1``: every message fused,
+the always-on execution of a gated policy), to see whether a learned gate closes on
+messages the policy would act on well.
+
+    python benchmarks/message_ablation.py --runs runs/learn/wh100k_ucmarrel_s* --held open
 """
 
 from __future__ import annotations
@@ -35,14 +40,19 @@ SHOWN = ("success_rate", "episode_success")
 
 
 @contextmanager
-def gates_closed(gate):
-    """Every gate output ``gate_weight`` set to 0 after ``gate`` runs (no message fused)."""
+def gates_held(gate, held: str = "closed"):
+    """Every gate output ``gate_weight`` replaced after ``gate`` runs: 0 (``"closed"``: no
+    message fused) or 1 for each active agent (``"open"``: every message fused)."""
     forward = gate.forward
 
     def closed(tensordict):
         tensordict = forward(tensordict)
         weight = tensordict.get(keys.GATE_WEIGHT)
-        tensordict.set(keys.GATE_WEIGHT, torch.zeros_like(weight))
+        if held == "closed":
+            tensordict.set(keys.GATE_WEIGHT, torch.zeros_like(weight))
+        else:
+            active = tensordict.get(keys.ACTIVE).unsqueeze(-1)
+            tensordict.set(keys.GATE_WEIGHT, active.to(weight.dtype).expand_as(weight))
         return tensordict
 
     gate.forward = closed
@@ -52,9 +62,10 @@ def gates_closed(gate):
         gate.forward = forward
 
 
-def ablate(run: Path, episodes: int, num_envs: int | None = None, t: float = 1.0
-           ) -> dict[str, dict[str, torch.Tensor]]:
-    """``{"on": per-episode metrics, "off": ...}`` of ``run``'s checkpoint; ``num_envs``
+def ablate(run: Path, episodes: int, num_envs: int | None = None, t: float = 1.0,
+           held: str = "closed") -> dict[str, dict[str, torch.Tensor]]:
+    """``{"on": per-episode metrics, "off": ...}`` of ``run``'s checkpoint, "off" with the
+    gates ``held`` (:func:`gates_held`); ``num_envs``
     None = the run's ``eval.num_envs`` (with its episodes, the instances and sampled
     actions of its ``results.json``)."""
     _, trained, env_cfg, policy = load_for_evaluation(run / CHECKPOINT_NAME, episodes=episodes)
@@ -64,7 +75,7 @@ def ablate(run: Path, episodes: int, num_envs: int | None = None, t: float = 1.0
     kwargs = dict(episodes=episodes, num_envs=num_envs, seed=trained.eval.seed,
                   hard_gate=policy.parts.gate, head=policy.parts.head, temperature=t, **extra)
     out = {"on": evaluate_policy(policy.actor, env_cfg, **kwargs).episodes}
-    with gates_closed(policy.parts.gate):
+    with gates_held(policy.parts.gate, held):
         out["off"] = evaluate_policy(policy.actor, env_cfg, **kwargs).episodes
     return out
 
@@ -77,13 +88,16 @@ def main(argv=None) -> None:
                         help="instances stepped together (default: the run's eval.num_envs)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--temperature", type=float, default=1.0)
+    parser.add_argument("--held", choices=("closed", "open"), default="closed",
+                        help="the 'off' evaluation: every gate held closed, or held open")
     args = parser.parse_args(argv)
+    held = "off" if args.held == "closed" else "open"
     torch.set_num_threads(args.threads)
-    header = ["run"] + [f"{m} {w}" for m in SHOWN for w in ("on", "off", "off - on")]
+    header = ["run"] + [f"{m} {w}" for m in SHOWN for w in ("on", held, f"{held} - on")]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for run in args.runs:
-        res = ablate(run, args.episodes, args.num_envs, args.temperature)
+        res = ablate(run, args.episodes, args.num_envs, args.temperature, args.held)
         cells = [run.name]
         for m in SHOWN:
             on, off = res["on"][m].tolist(), res["off"][m].tolist()
@@ -92,7 +106,7 @@ def main(argv=None) -> None:
                       f"{mean:+.3f} [{low:+.3f}, {high:+.3f}] {excl}"]
         print("| " + " | ".join(cells) + " |", flush=True)
     print(f"\n{args.episodes} held-out episodes per run (the eval split at the run's "
-          f"eval.seed, actions sampled at temperature {args.temperature}); 'off - on' "
+          f"eval.seed, actions sampled at temperature {args.temperature}); '{held} - on' "
           "paired by episode, 95% interval; "
           "'yes': the interval excludes 0")
 
