@@ -363,7 +363,8 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if offset_clip is not None:
         if not isinstance(offset_clip, int) or isinstance(offset_clip, bool) or offset_clip < 1:
             bad("comm.relative_position", offset_clip, "null or an integer >= 1")
-    for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "comm.gate_explore", "algo.gamma", "algo.gae_lambda",
+    for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "comm.gate_explore",
+                 "algo.gamma", "algo.gae_lambda",
                  "env.reward.gamma"):
         value = _get(cfg, path)
         if value is None and path == "env.reward.gamma":  # null: algo.gamma

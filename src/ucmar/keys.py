@@ -51,7 +51,8 @@ MESSAGE = agents("message")  # (*B, N, d) aggregated incoming message Msg_i (Eq.
 GATE_PROB = agents("gate_prob")  # (*B, N, 1) soft gate g_hat (Eq. 19) or the gate's probability
 GATE = agents("gate")  # (*B, N, 1) hard gate g in {0, 1} (Eq. 21): what is counted and penalised
 GATE_WEIGHT = agents("gate_weight")  # (*B, N, 1) what multiplies Msg: g_hat in training, g at execution
-GATE_EXPLORE = agents("gate_explore")  # (*B, N, 1) student gate's exploratory opening in {0, 1} (training only)
+# (*B, N, 1) the student gate's exploratory opening in {0, 1} (comm.gate_explore; training only)
+GATE_EXPLORE = agents("gate_explore")
 GATE_LOG_PROB = agents("gate_log_prob")  # (*B, N) log-prob of a sampled gate action (IC3Net)
 Z_FUSE = agents("z_fuse")  # (*B, N, d) Fuse(z_obs, gate_weight * Msg) (Eq. 20/22)
 LOGITS = agents("logits")  # (*B, N, 5) policy logits (Eq. 23)

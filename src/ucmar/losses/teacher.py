@@ -167,8 +167,9 @@ class TeacherGateLoss(TensorDictModuleBase):
         fusion: the fusion (a module with ``fuse(z, m)``, e.g. :class:`MessageFusion`, or any
             callable ``(z, m) -> z_fuse``).
         target, eps, eta, percentile: see :func:`gate_targets`; ``percentile`` is used by
-            ``target="binary"`` and ``"magnitude"`` only (as ``eta`` by ``"soft"`` only), so that the experiment
-            default (``comm.teacher.percentile``) does not stand in the way of another target.
+            ``target="binary"`` and ``"magnitude"`` only (as ``eta`` by ``"soft"`` only), so
+            that the experiment default (``comm.teacher.percentile``) does not stand in the
+            way of another target.
         class_balanced: see :func:`gate_loss`; binary targets (``"binary"``,
             ``"action_flip"``, ``"magnitude"``) only, unused for ``"soft"``.
 

@@ -148,8 +148,8 @@ def build_actor(
         relative_position: the messenger's offset clip ``c`` (sender offsets in the
             messages, beyond the papers: see :class:`AttentionMessenger`,
             :class:`TarMACMessenger`, :class:`IC3NetAggregator`), or None (the papers);
-            no effect with ``messenger="none"``, which sends nothing. The messengers read ``position``, which the
-            env always provides.
+            no effect with ``messenger="none"``, which sends nothing. The messengers read
+            ``position``, which the env always provides.
         rounds: TarMAC rounds.
         radius, top_k, distance: :class:`NeighbourSelector` options.
         tarmac_neighbours: restrict TarMAC to the selected neighbours (plus itself).

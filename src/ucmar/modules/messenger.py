@@ -63,7 +63,8 @@ def offset_table(c: int, dim: int) -> nn.Parameter:
 
 def offset_row(offset: torch.Tensor, c: int) -> torch.Tensor:
     """Row of an :func:`offset_table` for each offset ``p_j - p_i`` int64 ``(..., 2)``: int64
-    ``(...)``, the clipped ``o = clip(p_j - p_i, -c, c)`` as ``(o_row + c) (2c + 1) + o_col + c``."""
+    ``(...)``, the clipped ``o = clip(p_j - p_i, -c, c)`` as
+    ``(o_row + c) (2c + 1) + o_col + c``."""
     offset = offset.clamp(-c, c) + c  # in [0, 2c]
     return offset[..., 0] * (2 * c + 1) + offset[..., 1]
 
