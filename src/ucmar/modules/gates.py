@@ -100,6 +100,16 @@ class _Gate(TensorDictModuleBase):
         tensordict.set(self.out_keys[2], weight * active)
         return tensordict
 
+def replayed(tensordict: TensorDictBase, stored_key: NestedKey, transition_key: NestedKey,
+             draw) -> torch.Tensor:
+    """The draw stored under ``stored_key`` on a stored transition (``transition_key``
+    present), else ``draw()`` (see the module docstring)."""
+    stored = tensordict.get(stored_key, None)
+    if stored is not None and tensordict.get(transition_key, None) is not None:
+        return stored  # no draw: the random stream is untouched
+    return draw()
+
+
 class _StochasticGate(_Gate):
     """A gate that draws, and replays the stored draw of a stored transition (see the module
     docstring). ``in_keys`` are ``(z_obs, active, transition)``: ``transition``, by default
@@ -107,10 +117,7 @@ class _StochasticGate(_Gate):
 
     def _replayed(self, tensordict: TensorDictBase, draw) -> torch.Tensor:
         """The stored ``gate`` on a stored transition, else ``draw()``."""
-        stored = tensordict.get(self.out_keys[1], None)
-        if stored is not None and tensordict.get(self.in_keys[2], None) is not None:
-            return stored  # no draw: the random stream is untouched
-        return draw()
+        return replayed(tensordict, self.out_keys[1], self.in_keys[2], draw)
 
 
 class StudentGate(_Gate):
@@ -210,12 +217,12 @@ class StudentGate(_Gate):
     def exploration(self, tensordict: TensorDictBase, prob: torch.Tensor) -> torch.Tensor:
         """``e`` ``(*B, N, 1)``: the stored draw on a stored transition, a fresh
         ``Bernoulli(explore)`` draw in training, zeros in execution."""
-        stored = tensordict.get(self.out_keys[3], None)
-        if stored is not None and tensordict.get(self.in_keys[2], None) is not None:
-            return stored
-        if execution_mode(self.hard):
-            return torch.zeros_like(prob)
-        return torch.bernoulli(torch.full_like(prob, self.explore))
+        def draw() -> torch.Tensor:
+            if execution_mode(self.hard):
+                return torch.zeros_like(prob)
+            return torch.bernoulli(torch.full_like(prob, self.explore))
+
+        return replayed(tensordict, self.out_keys[3], self.in_keys[2], draw)
 
     def weight(self, prob: torch.Tensor, gate: torch.Tensor) -> torch.Tensor:
         """``gate_weight`` from ``g_hat`` and ``g`` (see the class docstring)."""
