@@ -12,6 +12,7 @@ from ucmar.losses import (
     gate_loss,
     gate_precision_recall,
     gate_targets,
+    policy_gain,
     top2_entropy,
 )
 from ucmar.strategies import build_strategy
@@ -103,6 +104,70 @@ def test_action_flip_target():
     assert y.squeeze(-1).tolist() == [1.0, 0.0, 0.0]
     with pytest.raises(ValueError, match="target"):
         gate_targets(torch.zeros(3), target="entropy")
+
+
+def test_policy_gain_by_hand():
+    # three actions; pi_obs = (0.5, 0.25, 0.25), pi_full = (0.2, 0.6, 0.2)
+    logits_obs = logits_of([[0.5, 0.25, 0.25]] * 3)
+    logits_full = logits_of([[0.2, 0.6, 0.2]] * 3)
+    # agent 0: gate closed (pi_old = pi_obs), took action 1, A = 2: (0.6 - 0.25) / 0.25 * 2
+    # agent 1: gate open (pi_old = pi_full), took action 0, A = -1: (0.2 - 0.5) / 0.2 * -1
+    # agent 2: gate closed, took action 2, A = 0.5: (0.2 - 0.25) / 0.25 * 0.5
+    action = torch.tensor([1, 0, 2])
+    old = torch.tensor([0.25, 0.2, 0.25]).log()
+    advantage = torch.tensor([[2.0], [-1.0], [0.5]])
+    gain = policy_gain(logits_obs, logits_full, action, old, advantage)
+    assert gain.shape == (3, 1)
+    assert gain.squeeze(-1).tolist() == pytest.approx([2.8, 1.5, -0.1], abs=1e-6)
+
+
+def test_policy_gain_expectation_is_the_policy_improvement_whatever_the_baseline():
+    # E_{a ~ pi_old}[gain] = sum_a (pi_full(a) - pi_obs(a)) A(a): with A = (1, 3, -2),
+    # (0.2 - 0.5) * 1 + (0.6 - 0.25) * 3 + (0.2 - 0.25) * -2 = -0.3 + 1.05 + 0.1 = 0.85
+    p_old = torch.tensor([0.3, 0.3, 0.4])
+    for baseline in (0.0, 5.0, -7.0):
+        advantage = torch.tensor([1.0, 3.0, -2.0]) + baseline
+        gain = policy_gain(logits_of([[0.5, 0.25, 0.25]] * 3), logits_of([[0.2, 0.6, 0.2]] * 3),
+                           torch.arange(3), p_old.log(), advantage.unsqueeze(-1))
+        assert float((p_old * gain.squeeze(-1)).sum()) == pytest.approx(0.85, abs=1e-5)
+
+
+def test_advantage_target_thresholds_the_gain():
+    dh = torch.tensor([0.3, -0.5, 0.05, -0.02, 0.0])  # ignored by this target
+    gain = torch.tensor([-0.4, 0.9, 0.0, 0.2, 1.5])
+    has = torch.tensor([True, True, True, True, False])
+    y = gate_targets(dh, has, target="advantage", gain=gain)
+    assert y.tolist() == [0.0, 1.0, 0.0, 1.0, 0.0]  # gain > 0; the last has no neighbour
+    # median of the valid gains (-0.4, 0, 0.2, 0.9) = 0.1: 0.9 and 0.2 pass
+    y = gate_targets(dh, has, target="advantage", gain=gain, percentile=50)
+    assert y.tolist() == [0.0, 1.0, 0.0, 1.0, 0.0]
+    # 75th percentile = 0.2 + 0.25 * 0.7 = 0.375: only 0.9
+    y = gate_targets(dh, has, target="advantage", gain=gain, percentile=75)
+    assert y.tolist() == [0.0, 1.0, 0.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="gain"):
+        gate_targets(dh, has, target="advantage")
+
+
+def test_teacher_advantage_target_reads_the_rollout():
+    # hand_td: head = identity, Fuse = z + m; agent 0: z_obs (1, 1, 0, 0, 0), z_full
+    # (3, 1, 0, 0, 0); it took action 0 with the fused policy (gate open) and A = 1.5
+    td = hand_td()
+    pi_obs = torch.softmax(torch.tensor([1.0, 1.0, 0.0, 0.0, 0.0]), 0)
+    pi_full = torch.softmax(torch.tensor([3.0, 1.0, 0.0, 0.0, 0.0]), 0)
+    td.set(keys.ACTION, torch.tensor([[0, 0, 0]]))
+    td.set(keys.SAMPLE_LOG_PROB, torch.tensor([[float(pi_full[0].log()), -1.0, -1.0]]))
+    td.set(keys.ADVANTAGE, torch.tensor([[[1.5], [2.0], [3.0]]]))
+    teacher = TeacherGateLoss(lambda z: z, lambda z, m: z + m, target="advantage")
+    assert teacher.needs_advantage and not TeacherGateLoss(lambda z: z, lambda z, m: z).needs_advantage
+    teacher.compute_targets(td)
+    gain0 = float((pi_full[0] - pi_obs[0]) / pi_full[0] * 1.5)  # > 0: the message helped
+    assert gain0 > 0
+    # agent 1 has no neighbour (target 0; its message is 0, so its gain is 0 too)
+    assert td.get(keys.GATE_TARGET)[0, :2, 0].tolist() == [1.0, 0.0]
+    # the same step with a negative advantage: acting on the message is now the mistake
+    td.set(keys.ADVANTAGE, torch.tensor([[[-1.5], [2.0], [3.0]]]))
+    teacher.compute_targets(td)
+    assert td.get(keys.GATE_TARGET)[0, 0, 0].item() == 0.0
 
 
 def test_gate_loss_hand_cases():

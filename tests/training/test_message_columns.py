@@ -41,3 +41,15 @@ def test_a_strategy_without_teacher_logs_the_message_columns_only(tiny):
     loop.train(cfg)
     row = rows_of(cfg)[0]
     assert all(k in row for k in MESSAGE) and not any(k in row for k in GATE)
+
+
+def test_the_advantage_target_trains_and_scores_the_gate_on_the_rollout(tiny):
+    # the target reads the rollout's advantage: the statistics run after GAE, so the gate's
+    # precision and recall against it are logged as for the entropy targets
+    teacher = replace(comm_preset("ucmar").teacher, target="advantage")
+    cfg = tiny(comm=replace(comm_preset("ucmar"), teacher=teacher))
+    loop.train(cfg)
+    rows = rows_of(cfg)
+    assert len(rows) == 4
+    assert all(math.isfinite(float(r["loss_gate"])) for r in rows)
+    assert any(0 <= float(r[k]) <= 1 for r in rows for k in GATE)

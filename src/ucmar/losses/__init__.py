@@ -16,6 +16,7 @@ from ucmar.losses.teacher import (
     gate_precision_recall,
     gate_targets,
     message_statistics,
+    policy_gain,
     top2_entropy,
 )
 from ucmar.losses.value import OnePassGAE
@@ -31,6 +32,7 @@ __all__ = [
     "gate_precision_recall",
     "gate_targets",
     "message_statistics",
+    "policy_gain",
     "quantile_huber_elementwise",
     "quantile_huber_loss",
     "quantile_midpoints",

@@ -39,11 +39,39 @@ def entropy_reduction(logits_obs: torch.Tensor, logits_full: torch.Tensor) -> to
     return top2_entropy(logits_obs) - top2_entropy(logits_full)
 
 
+def policy_gain(
+    logits_obs: torch.Tensor,
+    logits_full: torch.Tensor,
+    action: torch.Tensor,
+    behaviour_log_prob: torch.Tensor,
+    advantage: torch.Tensor,
+) -> torch.Tensor:
+    """What fusing the message gains the agent, estimated from one step (beyond the paper).
+
+    ``gain = (pi_full(a) - pi_obs(a)) / pi_old(a) * A``: the importance-weighted one-sample
+    estimate of ``sum_a (pi_full(a) - pi_obs(a)) A(s, a)``, the first-order policy
+    improvement of acting on the message rather than without it, with ``a`` the action the
+    behaviour policy ``pi_old`` took and ``A`` its advantage estimate (GAE). The two policies'
+    probabilities sum to 1 each, so a baseline added to ``A`` changes nothing in expectation.
+
+    Shapes: ``logits_* (*B, N, A)``, ``action`` and ``behaviour_log_prob`` ``(*B, N)``,
+    ``advantage (*B, N, 1)``; returns ``(*B, N, 1)``, detached.
+    """
+    index = action.long().unsqueeze(-1)
+    p_obs = torch.softmax(logits_obs.detach(), -1).gather(-1, index)
+    p_full = torch.softmax(logits_full.detach(), -1).gather(-1, index)
+    weight = (p_full - p_obs) / behaviour_log_prob.detach().unsqueeze(-1).exp()
+    return weight * advantage.detach().reshape(weight.shape)
+
+
 def _masked_quantile(values: torch.Tensor, mask: torch.Tensor, q: float) -> torch.Tensor:
     selected = values[mask]
     if selected.numel() == 0:
         return values.new_zeros(())
     return torch.quantile(selected, q)
+
+
+THRESHOLDED = ("binary", "magnitude", "advantage")  # targets thresholded at eps or a percentile
 
 
 def gate_targets(
@@ -57,6 +85,7 @@ def gate_targets(
     mask: torch.Tensor | None = None,
     logits_obs: torch.Tensor | None = None,
     logits_full: torch.Tensor | None = None,
+    gain: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Teacher targets ``y`` (Eq. 29/30 and the options), detached, same shape as ``dh``.
 
@@ -70,6 +99,9 @@ def gate_targets(
       that percentile of ``|dH|``: the message moves the top-2 entropy either way, so a
       message that makes the policy less sure (``dH < 0``, e.g. a neighbour about to take
       the cell ahead) counts as one that matters.
+    - ``"advantage"`` (beyond the paper): ``y = 1[gain > eps]``, or above that percentile of
+      the ``gain`` (same shape as ``dh``, :func:`policy_gain`): the message is useful where
+      acting on it is estimated to raise the return, whatever it does to the entropy.
 
     Agents without a neighbour get ``y = 0`` (nothing to gain from an empty message).
     """
@@ -82,8 +114,11 @@ def gate_targets(
     if has_neighbour is not None:
         has_neighbour = has_neighbour.to(torch.bool).expand_as(dh)
         valid = valid & has_neighbour
-    if target in ("binary", "magnitude"):
-        score = dh if target == "binary" else dh.abs()
+    if target in THRESHOLDED:
+        if target == "advantage" and gain is None:
+            raise ValueError("target='advantage' needs gain (see policy_gain)")
+        score = {"binary": dh, "magnitude": dh.abs(),
+                 "advantage": None if gain is None else gain.detach()}[target]
         threshold = eps if percentile is None else _masked_quantile(score, valid,
                                                                     percentile / 100.0)
         y = (score > threshold).to(dh.dtype)
@@ -155,7 +190,9 @@ class TeacherGateLoss(TensorDictModuleBase):
     Keys:
         in: ``z_obs`` ``(*B, N, d)``, ``message`` ``(*B, N, d_msg)`` (ungated Msg),
         ``neighbour_mask`` ``(*B, N, k)`` (optional: all agents count as having a neighbour
-        when absent), ``gate_prob`` ``(*B, N, 1)``, ``active`` ``(*B, N)`` (optional).
+        when absent), ``gate_prob`` ``(*B, N, 1)``, ``active`` ``(*B, N)`` (optional);
+        for ``target="advantage"`` only, ``action`` and ``sample_log_prob`` ``(*B, N)`` (the
+        behaviour policy's) and ``advantage`` ``(*B, N, 1)``.
         out (written into the input): ``logits_obs``, ``logits_full`` ``(*B, N, A)``,
         ``entropy_reduction``, ``gate_target`` ``(*B, N, 1)``.
         returns: TensorDict with scalars ``loss_gate``, ``loss_comm``,
@@ -167,11 +204,12 @@ class TeacherGateLoss(TensorDictModuleBase):
         fusion: the fusion (a module with ``fuse(z, m)``, e.g. :class:`MessageFusion`, or any
             callable ``(z, m) -> z_fuse``).
         target, eps, eta, percentile: see :func:`gate_targets`; ``percentile`` is used by
-            ``target="binary"`` and ``"magnitude"`` only (as ``eta`` by ``"soft"`` only), so
+            ``target="binary"``, ``"magnitude"`` and ``"advantage"`` only (as ``eta`` by
+            ``"soft"`` only), so
             that the experiment default (``comm.teacher.percentile``) does not stand in the
             way of another target.
         class_balanced: see :func:`gate_loss`; binary targets (``"binary"``,
-            ``"action_flip"``, ``"magnitude"``) only, unused for ``"soft"``.
+            ``"action_flip"``, ``"magnitude"``, ``"advantage"``) only, unused for ``"soft"``.
 
     The defaults here are the paper's Eq. 29 (``eps = 0``); the experiments' default
     target is :class:`~ucmar.config.TeacherConfig`'s (docs/components.md).
@@ -193,6 +231,9 @@ class TeacherGateLoss(TensorDictModuleBase):
             keys.NEIGHBOUR_MASK,
             keys.GATE_PROB,
             keys.ACTIVE,
+            keys.ACTION,
+            keys.SAMPLE_LOG_PROB,
+            keys.ADVANTAGE,
         ),
         out_keys: Sequence[NestedKey] = (
             keys.LOGITS_OBS,
@@ -214,12 +255,26 @@ class TeacherGateLoss(TensorDictModuleBase):
         self.target = target
         self.eps = eps
         self.eta = eta
-        self.percentile = percentile if target in ("binary", "magnitude") else None
+        self.percentile = percentile if target in THRESHOLDED else None
         self.class_balanced = class_balanced and target != "soft"
 
     def _active(self, tensordict: TensorDictBase, lead: torch.Size) -> torch.Tensor:
         """Bool ``(*B, N, 1)``; ``lead`` is ``(*B, N)``."""
         return active_mask(tensordict, self.in_keys[4], lead).unsqueeze(-1)
+
+    @property
+    def needs_advantage(self) -> bool:
+        """Whether the target reads the rollout's action, behaviour log-prob and advantage."""
+        return self.target == "advantage"
+
+    def gain(self, tensordict: TensorDictBase, logits_obs: torch.Tensor,
+             logits_full: torch.Tensor) -> torch.Tensor | None:
+        """:func:`policy_gain` from the tensordict's action, behaviour log-prob and
+        advantage, for ``target="advantage"``; None for the other targets."""
+        if not self.needs_advantage:
+            return None
+        action, log_prob, advantage = (tensordict.get(key) for key in self.in_keys[5:8])
+        return policy_gain(logits_obs, logits_full, action, log_prob, advantage)
 
     @torch.no_grad()
     def compute_targets(
@@ -237,6 +292,7 @@ class TeacherGateLoss(TensorDictModuleBase):
         logits_obs = self._head(z_obs)
         logits_full = self._head(self._fuse(z_obs, message))
         dh = entropy_reduction(logits_obs, logits_full).unsqueeze(-1)
+        gain = self.gain(tensordict, logits_obs, logits_full)
         y = gate_targets(
             dh,
             has_neighbour,
@@ -247,6 +303,7 @@ class TeacherGateLoss(TensorDictModuleBase):
             mask=valid,
             logits_obs=logits_obs,
             logits_full=logits_full,
+            gain=gain,
         )
         for key, value in zip(self.out_keys, (logits_obs, logits_full, dh, y)):
             tensordict.set(key, value)
@@ -315,7 +372,7 @@ def message_statistics(
     - ``dh_above_eps``: the fraction with ``dH > eps`` (the binary target's positives);
     - with a ``teacher`` and a stored ``gate``: ``gate_precision``, ``gate_recall`` of the
       hard gate against that teacher's target (:func:`gate_precision_recall`), over the
-      active agents.
+      active agents (the ``advantage`` target only where the rollout has ``advantage``).
 
     All NaN when no agent is informative.
     """
@@ -340,12 +397,16 @@ def message_statistics(
                    message_kl=float(kl[informative].mean()), dh_q10=q10, dh_q50=q50,
                    dh_q90=q90, dh_above_eps=float((dh_valid > eps).float().mean()))
     gate = tensordict.get(keys.GATE, None)
-    if teacher is not None and gate is not None:
+    # the advantage target needs the rollout's advantage: not there on held-out episodes
+    scorable = teacher is not None and (not teacher.needs_advantage
+                                        or teacher.in_keys[7] in tensordict.keys(True))
+    if scorable and gate is not None:
         y = gate_targets(dh.unsqueeze(-1), None if has_neighbour is None
                          else has_neighbour.unsqueeze(-1), target=teacher.target,
                          eps=teacher.eps, eta=teacher.eta, percentile=teacher.percentile,
                          mask=active.unsqueeze(-1), logits_obs=logits_obs,
-                         logits_full=logits_full)
+                         logits_full=logits_full,
+                         gain=teacher.gain(tensordict, logits_obs, logits_full))
         precision, recall = gate_precision_recall(gate, y, active.unsqueeze(-1))
         out.update(gate_precision=precision, gate_recall=recall)
     return out

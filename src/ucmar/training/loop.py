@@ -127,10 +127,6 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
             # --- returns: communication penalty (Eq. 12), then per-agent GAE on V_wc (the
             # collected values; the critic runs only on what follows each episode end and row end)
             penalise_communication(batch, algo.comm_penalty, cfg.env.reward.team)
-            # the message's effect and dH on this rollout, before the update trains on it
-            message_row = message_statistics(batch, policy.parts.head.logits,
-                                             policy.parts.fusion.fuse, eps=cfg.comm.teacher.eps,
-                                             teacher=policy.teacher)
             # --- this iteration's weights: beta_g (half-life), the learning rate and beta_e
             # (algo.lr_schedule, algo.entropy_schedule; constant by default)
             lr = algo.lr * schedule_factor(algo.lr_schedule, iteration, iterations)
@@ -142,6 +138,10 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
                            "lr": lr, "beta_e": beta_e}
             with torch.no_grad():
                 loss_fn.value_estimator(batch)
+            # the message's effect and dH on this rollout, before the update trains on it
+            message_row = message_statistics(batch, policy.parts.head.logits,
+                                             policy.parts.fusion.fuse, eps=cfg.comm.teacher.eps,
+                                             teacher=policy.teacher)
 
             # --- PPO epochs over shuffled minibatches: transitions, or for a recurrent core
             # chunks of bptt_length consecutive steps (truncated BPTT, ucmar.training.minibatches)
