@@ -142,6 +142,9 @@ class ModelConfig:
     recurrent: str | None = None  # null | gru | lstm
     quantiles: int = 16  # K
     centralised_critic: bool = False
+    # the critic predicts standardised returns (running mean / std of its targets, MAPPO's
+    # value normalisation; beyond the paper); algo.kappa is then in return-std units
+    value_norm: bool = False
 
 
 @dataclass

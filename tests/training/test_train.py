@@ -67,11 +67,21 @@ class Killed(Exception):
     pass
 
 
-def test_resumed_run_repeats_the_uninterrupted_one(tiny, tmp_path, monkeypatch):
-    full = tiny(run_dir=str(tmp_path / "full"))
-    loop.train(full)
+@pytest.mark.parametrize("value_norm", [False, True])
+def test_resumed_run_repeats_the_uninterrupted_one(tiny, tmp_path, monkeypatch, value_norm):
+    # with value normalisation the return statistics travel in the checkpoint too
+    def config(name):
+        cfg = tiny(run_dir=str(tmp_path / name))
+        return replace(cfg, model=replace(cfg.model, value_norm=value_norm))
 
-    broken = tiny(run_dir=str(tmp_path / "broken"))
+    full = config("full")
+    loop.train(full)
+    saved = torch.load(Path(full.run_dir) / "checkpoint.pt", weights_only=False)["policy"]
+    assert ("critic.return_norm.debias" in saved) == value_norm
+    if value_norm:  # 4 rollouts folded in: 1 - 0.99 ** 4
+        assert saved["critic.return_norm.debias"].item() == pytest.approx(1 - 0.99 ** 4)
+
+    broken = config("broken")
     real_stats = loop.rollout_stats
     calls = {"n": 0}
 

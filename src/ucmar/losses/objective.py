@@ -198,11 +198,16 @@ class UcmarLoss(ClipPPOLoss):
     def loss_critic(self, tensordict: TensorDictBase):
         """``beta_v`` times the per-agent-step quantile Huber loss ``(M, N, 1)`` (mean over
         the K quantiles); the parent averages it over the active agents. The critic reads
-        ``z_obs`` / ``z_fuse`` that the actor wrote into ``tensordict``."""
+        ``z_obs`` / ``z_fuse`` that the actor wrote into ``tensordict``. With value
+        normalisation the loss compares standardised quantiles and targets (``kappa`` is
+        then in units of the return's standard deviation)."""
         self.critic_network(tensordict)
-        loss = quantile_huber_elementwise(tensordict.get(self.tensor_keys.quantiles),
-                                          tensordict.get(self.tensor_keys.value_target),
-                                          kappa=self.kappa)
+        # with value normalisation (model.value_norm) both sides in the heads' standardised
+        # units; a critic without it (or a stand-in) compares return units
+        normalise = getattr(self.critic_network, "normalise_returns", lambda x: x)
+        loss = quantile_huber_elementwise(
+            normalise(tensordict.get(self.tensor_keys.quantiles)),
+            normalise(tensordict.get(self.tensor_keys.value_target)), kappa=self.kappa)
         return self.critic_coeff * loss.unsqueeze(-1), None, None
 
     # --- the teacher: its own term ---------------------------------------------------------

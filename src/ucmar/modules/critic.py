@@ -12,6 +12,7 @@ from torch import nn
 
 from ucmar import keys
 from ucmar.masking import active_mask
+from ucmar.modules.return_norm import ReturnNormalizer
 from ucmar.modules.shared_mlp import SharedAgentMLP
 
 
@@ -48,6 +49,14 @@ class ResidualQuantileCritic(TensorDictModuleBase):
 
     Quantiles are not forced to be sorted; the quantile Huber loss orders them in practice.
 
+    With ``value_norm=True`` (value normalisation, beyond the paper: MAPPO's ValueNorm) the
+    heads predict standardised returns and the outputs are mapped back to return units with
+    the running statistics of :attr:`return_norm` (:class:`ReturnNormalizer`):
+    ``Q_nc = mean + std * V_nc``, ``dQ = std * V_delta``, so ``dQ = 0`` still holds exactly
+    at ``z_delta = 0`` and everything downstream (GAE, the spread) reads return units. The
+    loss compares :meth:`normalise_returns` of both sides; :meth:`observe_returns` updates
+    the statistics (once per rollout, in the training loop).
+
     Keys:
         in: ``z_obs`` ``(*B, N, d)``, ``z_fuse`` ``(*B, N, d)``, ``active`` bool ``(*B, N)``
         (only read with ``centralised``; optional).
@@ -60,6 +69,7 @@ class ResidualQuantileCritic(TensorDictModuleBase):
         hidden: hidden width of both heads.
         centralised: base head also sees the mean of the active agents' ``z_obs``.
         detach_input: stop critic gradients from reaching the actor's representation.
+        value_norm: predict standardised returns (see above).
     """
 
     def __init__(
@@ -69,6 +79,7 @@ class ResidualQuantileCritic(TensorDictModuleBase):
         hidden: int = 128,
         centralised: bool = False,
         detach_input: bool = False,
+        value_norm: bool = False,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.Z_FUSE, keys.ACTIVE),
         out_keys: Sequence[NestedKey] = (
@@ -96,6 +107,18 @@ class ResidualQuantileCritic(TensorDictModuleBase):
             nn.ELU(),
             nn.Linear(hidden, n_quantiles, bias=False),
         )
+        self.return_norm = ReturnNormalizer() if value_norm else None
+
+    def normalise_returns(self, returns: torch.Tensor) -> torch.Tensor:
+        """Return-unit values (targets or this critic's outputs) in the units the heads
+        learn: standardised with ``return_norm``, unchanged without it."""
+        return returns if self.return_norm is None else self.return_norm.normalise(returns)
+
+    def observe_returns(self, targets: torch.Tensor) -> None:
+        """Update the return statistics with a rollout's value targets (the active agents');
+        a no-op without value normalisation."""
+        if self.return_norm is not None:
+            self.return_norm.update(targets)
 
     def base_quantiles(
         self, z_obs: torch.Tensor, active: torch.Tensor | None = None
@@ -124,6 +147,8 @@ class ResidualQuantileCritic(TensorDictModuleBase):
         )
         q_nc = self.base_quantiles(z_obs, active)
         dq = self.residual_quantiles(z_obs, z_fuse - z_obs)
+        if self.return_norm is not None:
+            q_nc, dq = self.return_norm.denormalise(q_nc), self.return_norm.std * dq
         q_wc = q_nc + dq
         for key, value in zip(
             self.out_keys,

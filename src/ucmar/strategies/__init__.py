@@ -103,7 +103,8 @@ def build_from_config(comm: CommConfig, model: ModelConfig, obs_size: int,
                         gate_module=gate)
     critic = ResidualQuantileCritic(model.hidden, n_quantiles=model.quantiles,
                                     hidden=2 * model.hidden,
-                                    centralised=model.centralised_critic)
+                                    centralised=model.centralised_critic,
+                                    value_norm=model.value_norm)
     teacher = None
     if comm.gate == "student":
         settings = comm.teacher
