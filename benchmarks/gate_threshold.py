@@ -1,0 +1,85 @@
+"""A student gate's cost-utility curve: held-out success against the share of open gates,
+as the execution threshold ``tau_g`` (Eq. 21) moves.
+
+For each run folder, the final ``checkpoint.pt`` is evaluated on the same held-out
+instances of its own env (the eval split, the run's ``eval.seed``, sampled actions) once
+per threshold, with the gate ``g = 1[g_hat > tau_g]``: ``tau_g = 0`` opens every gate of an
+active agent (always-on execution), ``tau_g = 1`` closes them all, and the run's own
+``comm.tau_g`` repeats its ``results.json``. Only the executed threshold changes; the
+weights are the trained ones. A gate whose ``g_hat`` ranks the steps by how much a message
+is worth traces a curve above the random gate's (``random`` at ``p``, a line of separate
+runs) at the same rate. Prints one row per run and threshold, then the mean over runs with
+a 95% Student-t interval.
+
+    python benchmarks/gate_threshold.py --runs runs/learn/wh100k_ucmarrel_s* \
+        [--thresholds 0.3 0.4 0.5 0.6] [--episodes 64]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import torch
+
+from ucmar.checkpoint_evaluation import load_for_evaluation
+from ucmar.evaluation import evaluate_policy
+from ucmar.metrics import mean_and_interval
+from ucmar.modules.gates import StudentGate
+from ucmar.training.checkpoint import CHECKPOINT_NAME
+
+SHOWN = ("gate_rate", "messages_per_agent_step", "success_rate", "episode_success")
+
+
+def sweep(run: Path, thresholds: list[float], episodes: int) -> dict[float, dict[str, float]]:
+    """``{tau_g: {metric: mean over episodes}}`` for ``run``'s checkpoint."""
+    _, trained, env_cfg, policy = load_for_evaluation(run / CHECKPOINT_NAME, episodes=episodes)
+    gate = policy.parts.gate
+    if not isinstance(gate, StudentGate):
+        raise SystemExit(f"{run}: the gate is {type(gate).__name__}, not a student gate "
+                         "(comm.gate=student): it has no threshold to move")
+    policy.parts.encoder.set_compute(trained.algo.precision)  # as the run's own evaluation
+    extra = {"core": policy.parts.core} if policy.parts.core is not None else {}
+    kwargs = dict(episodes=episodes, num_envs=trained.eval.num_envs, seed=trained.eval.seed,
+                  hard_gate=gate, head=policy.parts.head, **extra)
+    out = {}
+    for tau in thresholds:
+        gate.threshold = tau
+        result = evaluate_policy(policy.actor, env_cfg, **kwargs)
+        out[tau] = {m: float(result.episodes[m].float().mean()) for m in SHOWN}
+    return out
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", nargs="+", required=True, type=Path)
+    parser.add_argument("--thresholds", nargs="+", type=float, default=[0.3, 0.4, 0.5, 0.6])
+    parser.add_argument("--episodes", type=int, default=64)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    if any(not 0.0 <= tau <= 1.0 for tau in args.thresholds):
+        parser.error(f"--thresholds must lie in [0, 1], got {args.thresholds}")
+    torch.set_num_threads(args.threads)
+    print("| run | tau_g | " + " | ".join(SHOWN) + " |")
+    print("|" + "---|" * (len(SHOWN) + 2))
+    rows = {tau: [] for tau in args.thresholds}
+    for run in args.runs:
+        for tau, values in sweep(run, args.thresholds, args.episodes).items():
+            rows[tau].append(values)
+            print(f"| {run.name} | {tau:g} | "
+                  + " | ".join(f"{values[m]:.3f}" for m in SHOWN) + " |", flush=True)
+    print(f"\nmean over {len(args.runs)} runs [95% interval]:\n")
+    print("| tau_g | " + " | ".join(SHOWN) + " |")
+    print("|" + "---|" * (len(SHOWN) + 1))
+    for tau, values in rows.items():
+        cells = []
+        for m in SHOWN:
+            mean, low, high = mean_and_interval([v[m] for v in values])
+            cells.append(f"{mean:.3f} [{low:.3f}, {high:.3f}]")
+        print(f"| {tau:g} | " + " | ".join(cells) + " |")
+    print(f"\n{args.episodes} held-out episodes per run and threshold (the eval split at the "
+          "run's eval.seed, sampled actions)")
+
+
+if __name__ == "__main__":
+    main()
