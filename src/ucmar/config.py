@@ -32,7 +32,7 @@ ON_TARGET = ("finish", "nothing")
 COLLISION_SYSTEMS = ("priority", "block_both", "soft")
 MESSENGERS = ("none", "attention", "tarmac", "ic3net")
 GATES = ("constant", "random", "student", "ic3net")
-GATE_MODES = ("straight_through", "soft")
+GATE_MODES = ("straight_through", "soft", "sampled")
 MESSAGE_INITS = ("orthogonal", "default")
 DISTANCES = ("chebyshev", "manhattan", "euclidean")
 TEACHER_TARGETS = ("binary", "soft", "action_flip", "magnitude", "advantage")
@@ -116,7 +116,8 @@ class CommConfig:
     gate_p: float = 0.5  # for gate=random
     tau_g: float = 0.5  # hard-gate threshold at execution (Eq. 21)
     gate_detach: bool = True  # the student gate reads z_obs without gradient (G_phi only)
-    gate_mode: str = "straight_through"  # straight_through (hard g, ST gradient) | soft (g_hat)
+    # straight_through (hard g, ST gradient) | soft (g_hat) | sampled (g ~ Bernoulli(g_hat), ST)
+    gate_mode: str = "straight_through"
     # student gate only: collection also opens a closed gate with this probability (beyond
     # the paper; replayed in the loss, never at execution); 0: the paper's gate
     gate_explore: float = 0.0

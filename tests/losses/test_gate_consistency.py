@@ -61,8 +61,10 @@ def ratio_deviation(flat, log_weight) -> float:
     return float(((log_weight.exp() - 1).abs() * flat.get(keys.ACTIVE)).max())
 
 
-def test_ppo_ratio_is_one_on_the_rollouts_own_data():
-    flat, filled, log_weight, _ = collect_and_recompute("straight_through")
+@pytest.mark.parametrize("gate_mode", ["straight_through", "sampled"])
+def test_ppo_ratio_is_one_on_the_rollouts_own_data(gate_mode):
+    # sampled: the loss replays each stored draw, so it too recomputes the policy that acted
+    flat, filled, log_weight, _ = collect_and_recompute(gate_mode)
     gate = flat.get(keys.GATE)[flat.get(keys.ACTIVE)]
     assert 0 < gate.mean() < 1  # both decisions were taken in the rollout
     # 1 up to float32 round-off of batched matmuls over another batch shape

@@ -339,3 +339,38 @@ def test_student_gate_exploration_opens_closed_gates_in_training_and_replays():
     assert keys.GATE_EXPLORE not in paper.out_keys and len(paper.in_keys) == 2
     with pytest.raises(ValueError, match="explore"):
         StudentGate(d=4, explore=1.5)
+
+
+def test_sampled_student_gate_draws_at_its_probability_and_replays():
+    """mode="sampled": g ~ Bernoulli(g_hat) in collection and execution alike, a stored
+    transition gets its own draw back, and the weight is g with a straight-through gradient."""
+    from ucmar.modules import hard_gates
+
+    bias = math.log(0.3 / 0.7)  # g_hat = sigmoid(bias) = 0.3, below tau_g: a threshold closes
+    gate = constant_student(bias, mode="sampled")
+    z = torch.randn(1, 4000, 4)
+    rates = []
+    for kind in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC):
+        torch.manual_seed(0)
+        with set_exploration_type(kind):
+            out = gate(z_td(z))
+        assert out.get(keys.GATE_PROB).detach().sub(0.3).abs().max() < 1e-6
+        rates.append(out.get(keys.GATE).mean().item())
+    # Bernoulli(0.3) over 4000 agents: sd sqrt(0.3 * 0.7 / 4000) = 0.0072, in both phases
+    assert all(abs(rate - 0.3) < 0.03 for rate in rates)
+    with hard_gates(gate), set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert abs(gate(z_td(z)).get(keys.GATE).mean().item() - 0.3) < 0.03  # hard: no change
+    torch.manual_seed(1)
+    with set_exploration_type(ExplorationType.RANDOM):
+        collected = gate(z_td(z))
+    drawn = collected.get(keys.GATE)
+    assert torch.equal(collected.get(keys.GATE_WEIGHT).detach(), drawn)
+    for seed in (2, 3):  # a stored transition: the same draw whatever the random stream
+        torch.manual_seed(seed)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            assert torch.equal(gate(as_transition(collected)).get(keys.GATE), drawn)
+    # the straight-through gradient: d sum(w) / d bias = sum over agents of s (1 - s)
+    replay = gate(as_transition(collected))
+    replay.get(keys.GATE_WEIGHT).sum().backward()
+    assert gate.net[-1].bias.grad.item() == pytest.approx(4000 * 0.3 * 0.7, rel=1e-4)
+    assert len(gate.in_keys) == 3  # the transition marker is read for the replay

@@ -21,7 +21,8 @@ does not depend on the phase at all (the same weight, the hard ``g`` with a
 straight-through gradient, in collection, loss and execution), so the loss evaluates the
 policy that acted; its ``mode="soft"`` is the phase-dependent behaviour described here.
 
-Replay. A stochastic gate (:class:`RandomGate`, :class:`IC3NetGate`) stores its draw in the
+Replay. A stochastic gate (:class:`RandomGate`, :class:`IC3NetGate`, a
+:class:`StudentGate` with ``mode="sampled"``) stores its draw in the
 tensordict (``gate``). On a stored transition it reuses that draw instead of drawing, so any
 loss over the actor (a stock ``ClipPPOLoss`` too) recomputes the very forward pass that was
 collected. A stored transition is an input that holds the step's outcome,
@@ -137,6 +138,13 @@ class StudentGate(_Gate):
       ``w = g`` in execution (Eq. 22); see the module docstring for how ``hard=None`` is
       resolved. Inside a TorchRL loss (``DETERMINISTIC``) the weight is then ``g`` while
       the rollout used ``g_hat``: the behaviour before the fix, kept as an option.
+    - ``"sampled"`` (beyond the paper): ``g ~ Bernoulli(g_hat)`` in training and execution
+      alike (as :class:`RandomGate` draws, with the student's probability), replayed on a
+      stored transition, and the straight-through weight ``w = g + (g_hat - sg(g_hat))``.
+      A thresholded gate keeps an agent's gate shut for as long as its own view looks the
+      same (closed runs measured about twice a coin's at the same rate); a sampled one
+      opens where ``g_hat`` is high and still now and then where it is middling. ``hard``
+      changes nothing in this mode.
 
     Exploration (``explore = eps > 0``, beyond the paper). A gate trained only on what its
     teacher says can lock itself shut: where it is closed the policy never learns to read
@@ -149,21 +157,23 @@ class StudentGate(_Gate):
 
     Keys:
         in: ``z_obs`` ``(*B, N, d)``, ``active`` bool ``(*B, N)`` (optional); with
-        ``explore``, ``("next", "agents", "reward")`` and ``gate_explore`` (replay).
+        ``explore``, ``("next", "agents", "reward")`` and ``gate_explore`` (replay); with
+        ``mode="sampled"``, ``("next", "agents", "reward")`` and ``gate`` (replay).
         out: ``gate_prob``, ``gate``, ``gate_weight``, each ``(*B, N, 1)``; with ``explore``
         also ``gate_explore`` ``(*B, N, 1)``.
 
     Args:
         d: size of ``z_obs``.
         hidden: hidden width of ``G_phi``.
-        threshold: ``tau_g`` of Eq. 21.
+        threshold: ``tau_g`` of Eq. 21 (unused by ``mode="sampled"``).
         hard: True for execution, False for training, None to follow the exploration type
             (``mode="soft"`` only).
         detach_input: read ``z_obs`` without gradient (default), so that the gate loss (and
             the policy gradient through the gate weight) train ``G_phi`` only, not the
             encoder. With ``False`` the teacher's near-coin-flip targets early in training
             reach the shared encoder and slowed learning badly (docs/results.md).
-        mode: ``"straight_through"`` or ``"soft"`` (:data:`ucmar.config.GATE_MODES`).
+        mode: ``"straight_through"``, ``"soft"`` or ``"sampled"``
+            (:data:`ucmar.config.GATE_MODES`).
         explore: ``eps``, the probability that collection opens a closed gate (above);
             0 (default): the paper's gate.
     """
@@ -183,10 +193,12 @@ class StudentGate(_Gate):
     ) -> None:
         if not 0.0 <= explore <= 1.0:
             raise ValueError(f"explore must lie in [0, 1], got explore={explore!r}")
-        # without exploration the paper's keys only: no replay key read, no extra output
+        # without a draw the paper's keys only: no replay key read, no extra output
         in_keys, out_keys = list(in_keys), list(out_keys)
         if explore == 0.0:
-            in_keys, out_keys = in_keys[:2], out_keys[:3]
+            out_keys = out_keys[:3]
+            if mode != "sampled":
+                in_keys = in_keys[:2]
         super().__init__(in_keys, out_keys)
         self.explore = float(explore)
         if not 0.0 <= threshold <= 1.0:
@@ -206,7 +218,11 @@ class StudentGate(_Gate):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         z = tensordict.get(self.in_keys[0])
         prob = self.prob(z)
-        gate = (prob > self.threshold).to(prob.dtype)
+        if self.mode == "sampled":
+            gate = replayed(tensordict, self.out_keys[1], self.in_keys[2],
+                            lambda: torch.bernoulli(prob.detach()))
+        else:
+            gate = (prob > self.threshold).to(prob.dtype)
         active = self._active(tensordict, z)
         if self.explore > 0.0:
             opened = self.exploration(tensordict, prob)
@@ -226,7 +242,7 @@ class StudentGate(_Gate):
 
     def weight(self, prob: torch.Tensor, gate: torch.Tensor) -> torch.Tensor:
         """``gate_weight`` from ``g_hat`` and ``g`` (see the class docstring)."""
-        if self.mode == "straight_through":
+        if self.mode in ("straight_through", "sampled"):
             return gate + (prob - prob.detach())  # value g exactly, gradient d g_hat
         return gate if execution_mode(self.hard) else prob
 
