@@ -12,7 +12,7 @@ runs) at the same rate. Prints one row per run and threshold, then the mean over
 a 95% Student-t interval.
 
     python benchmarks/gate_threshold.py --runs runs/learn/wh100k_ucmarrel_s* \
-        [--thresholds 0.3 0.4 0.5 0.6] [--episodes 64]
+        [--thresholds 0.3 0.4 0.5 0.6] [--episodes 64] [--seed S]
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ from ucmar.training.checkpoint import CHECKPOINT_NAME
 SHOWN = ("gate_rate", "messages_per_agent_step", "success_rate", "episode_success")
 
 
-def sweep(run: Path, thresholds: list[float], episodes: int) -> dict[float, dict[str, float]]:
+def sweep(run: Path, thresholds: list[float], episodes: int,
+          seed: int | None = None) -> dict[float, dict[str, float]]:
     """``{tau_g: {metric: mean over episodes}}`` for ``run``'s checkpoint."""
     _, trained, env_cfg, policy = load_for_evaluation(run / CHECKPOINT_NAME, episodes=episodes)
     gate = policy.parts.gate
@@ -40,7 +41,8 @@ def sweep(run: Path, thresholds: list[float], episodes: int) -> dict[float, dict
                          "(comm.gate=student): it has no threshold to move")
     policy.parts.encoder.set_compute(trained.algo.precision)  # as the run's own evaluation
     extra = {"core": policy.parts.core} if policy.parts.core is not None else {}
-    kwargs = dict(episodes=episodes, num_envs=trained.eval.num_envs, seed=trained.eval.seed,
+    seed = trained.eval.seed if seed is None else seed
+    kwargs = dict(episodes=episodes, num_envs=trained.eval.num_envs, seed=seed,
                   hard_gate=gate, head=policy.parts.head, **extra)
     out = {}
     for tau in thresholds:
@@ -56,6 +58,9 @@ def main(argv=None) -> None:
     parser.add_argument("--thresholds", nargs="+", type=float, default=[0.3, 0.4, 0.5, 0.6])
     parser.add_argument("--episodes", type=int, default=64)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=None,
+                        help="the eval split's seed (default: the run's eval.seed); choose a "
+                             "threshold on another seed than the one it is reported on")
     args = parser.parse_args(argv)
     if any(not 0.0 <= tau <= 1.0 for tau in args.thresholds):
         parser.error(f"--thresholds must lie in [0, 1], got {args.thresholds}")
@@ -64,7 +69,7 @@ def main(argv=None) -> None:
     print("|" + "---|" * (len(SHOWN) + 2))
     rows = {tau: [] for tau in args.thresholds}
     for run in args.runs:
-        for tau, values in sweep(run, args.thresholds, args.episodes).items():
+        for tau, values in sweep(run, args.thresholds, args.episodes, args.seed).items():
             rows[tau].append(values)
             print(f"| {run.name} | {tau:g} | "
                   + " | ".join(f"{values[m]:.3f}" for m in SHOWN) + " |", flush=True)
@@ -77,8 +82,9 @@ def main(argv=None) -> None:
             mean, low, high = mean_and_interval([v[m] for v in values])
             cells.append(f"{mean:.3f} [{low:.3f}, {high:.3f}]")
         print(f"| {tau:g} | " + " | ".join(cells) + " |")
-    print(f"\n{args.episodes} held-out episodes per run and threshold (the eval split at the "
-          "run's eval.seed, sampled actions)")
+    where = "the run's eval.seed" if args.seed is None else f"seed {args.seed}"
+    print(f"\n{args.episodes} held-out episodes per run and threshold (the eval split at "
+          f"{where}, sampled actions)")
 
 
 if __name__ == "__main__":
