@@ -35,7 +35,7 @@ GATES = ("constant", "random", "student", "ic3net")
 GATE_MODES = ("straight_through", "soft", "sampled")
 MESSAGE_INITS = ("orthogonal", "default")
 DISTANCES = ("chebyshev", "manhattan", "euclidean")
-TEACHER_TARGETS = ("binary", "soft", "action_flip", "magnitude", "advantage")
+TEACHER_TARGETS = ("binary", "soft", "action_flip", "magnitude", "kl", "advantage")
 RECURRENT_CELLS = ("gru", "lstm")
 ENCODERS = ("cnn", "mlp")
 PRECISIONS = ("fp32", "bf16")
@@ -98,7 +98,7 @@ class SelectorConfig:
 
 @dataclass
 class TeacherConfig:
-    # binary (BCE) | soft (MSE) | action_flip (BCE) | magnitude (BCE) | advantage (BCE)
+    # binary (BCE) | soft (MSE) | action_flip (BCE) | magnitude | kl | advantage (BCE)
     target: str = "binary"
     eps: float = 0.0  # margin of the binary target (Eq. 29), used when percentile is null
     eta: float = 0.1  # temperature of the soft target (Eq. 30)

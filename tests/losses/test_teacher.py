@@ -12,6 +12,7 @@ from ucmar.losses import (
     gate_loss,
     gate_precision_recall,
     gate_targets,
+    message_kl,
     policy_gain,
     top2_entropy,
 )
@@ -326,3 +327,24 @@ def test_message_statistics_by_hand():
     no_teacher = message_statistics(message_td(), lambda z: z, lambda z, m: z + m)
     assert "gate_precision" not in no_teacher
     assert no_teacher["dh_above_eps"] == pytest.approx(1 / 3)  # dH > 0: a only
+
+
+def test_kl_target_counts_any_move_of_the_action_distribution():
+    # two actions. a: pi_obs = pi_full = (0.5, 0.5), KL 0. b: the top action swaps,
+    # (0.8, 0.2) -> (0.2, 0.8): dH = 0 (the same entropy), KL = 0.2 ln(0.2/0.8) + 0.8 ln(0.8/0.2)
+    # = 0.6 ln 4 = 0.831777. c: (0.5, 0.5) -> (0.6, 0.4): KL = 0.6 ln 1.2 + 0.4 ln 0.8 = 0.020136
+    logits_obs = logits_of([[0.5, 0.5], [0.8, 0.2], [0.5, 0.5]])
+    logits_full = logits_of([[0.5, 0.5], [0.2, 0.8], [0.6, 0.4]])
+    kl = message_kl(logits_obs, logits_full)
+    assert kl.tolist() == pytest.approx([0.0, 0.831777, 0.020136], abs=1e-5)
+    dh = entropy_reduction(logits_obs, logits_full).unsqueeze(-1)
+    assert dh[1].item() == pytest.approx(0.0, abs=1e-6)  # the entropy targets miss the swap
+    y = gate_targets(dh, None, target="kl", eps=0.01, logits_obs=logits_obs,
+                     logits_full=logits_full)
+    assert y.squeeze(-1).tolist() == [0.0, 1.0, 1.0]
+    # median of (0, 0.0201, 0.8318) = 0.0201: only the swap is above it
+    y = gate_targets(dh, None, target="kl", percentile=50, logits_obs=logits_obs,
+                     logits_full=logits_full)
+    assert y.squeeze(-1).tolist() == [0.0, 1.0, 0.0]
+    with pytest.raises(ValueError, match="logits"):
+        gate_targets(dh, None, target="kl")

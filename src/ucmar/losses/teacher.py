@@ -34,6 +34,13 @@ def top2_entropy(logits: torch.Tensor) -> torch.Tensor:
     return -(p * safe_log_p).sum(-1)
 
 
+def message_kl(logits_obs: torch.Tensor, logits_full: torch.Tensor) -> torch.Tensor:
+    """``KL(pi_full || pi_obs)`` in nats over the last dim: how far the message moves the
+    whole action distribution (I2C's causal effect of a message, Ding et al. 2020)."""
+    log_p_full = torch.log_softmax(logits_full, -1)
+    return (log_p_full.exp() * (log_p_full - torch.log_softmax(logits_obs, -1))).sum(-1)
+
+
 def entropy_reduction(logits_obs: torch.Tensor, logits_full: torch.Tensor) -> torch.Tensor:
     """``dH = H2(pi_obs) - H2(pi_fuse)`` (Eq. 27); positive when the message sharpens."""
     return top2_entropy(logits_obs) - top2_entropy(logits_full)
@@ -71,7 +78,8 @@ def _masked_quantile(values: torch.Tensor, mask: torch.Tensor, q: float) -> torc
     return torch.quantile(selected, q)
 
 
-THRESHOLDED = ("binary", "magnitude", "advantage")  # targets thresholded at eps or a percentile
+# the targets thresholded at eps or at a percentile of their score
+THRESHOLDED = ("binary", "magnitude", "kl", "advantage")
 
 
 def gate_targets(
@@ -99,6 +107,10 @@ def gate_targets(
       that percentile of ``|dH|``: the message moves the top-2 entropy either way, so a
       message that makes the policy less sure (``dH < 0``, e.g. a neighbour about to take
       the cell ahead) counts as one that matters.
+    - ``"kl"`` (beyond the paper, I2C-style): ``y = 1[KL(pi_full || pi_obs) > eps]``, or
+      above that percentile of the KL (:func:`message_kl`; needs ``logits_obs`` and
+      ``logits_full``): the message matters where it moves the action distribution at all,
+      sharper, blurrier or onto another action.
     - ``"advantage"`` (beyond the paper): ``y = 1[gain > eps]``, or above that percentile of
       the ``gain`` (same shape as ``dh``, :func:`policy_gain`): the message is useful where
       acting on it is estimated to raise the return, whatever it does to the entropy.
@@ -117,8 +129,16 @@ def gate_targets(
     if target in THRESHOLDED:
         if target == "advantage" and gain is None:
             raise ValueError("target='advantage' needs gain (see policy_gain)")
-        score = {"binary": dh, "magnitude": dh.abs(),
-                 "advantage": None if gain is None else gain.detach()}[target]
+        if target == "kl" and (logits_obs is None or logits_full is None):
+            raise ValueError("target='kl' needs logits_obs and logits_full")
+        if target == "binary":
+            score = dh
+        elif target == "magnitude":
+            score = dh.abs()
+        elif target == "kl":
+            score = message_kl(logits_obs.detach(), logits_full.detach()).reshape(dh.shape)
+        else:
+            score = gain.detach()
         threshold = eps if percentile is None else _masked_quantile(score, valid,
                                                                     percentile / 100.0)
         y = (score > threshold).to(dh.dtype)
@@ -204,12 +224,10 @@ class TeacherGateLoss(TensorDictModuleBase):
         fusion: the fusion (a module with ``fuse(z, m)``, e.g. :class:`MessageFusion`, or any
             callable ``(z, m) -> z_fuse``).
         target, eps, eta, percentile: see :func:`gate_targets`; ``percentile`` is used by
-            ``target="binary"``, ``"magnitude"`` and ``"advantage"`` only (as ``eta`` by
-            ``"soft"`` only), so
-            that the experiment default (``comm.teacher.percentile``) does not stand in the
-            way of another target.
-        class_balanced: see :func:`gate_loss`; binary targets (``"binary"``,
-            ``"action_flip"``, ``"magnitude"``, ``"advantage"``) only, unused for ``"soft"``.
+            the thresholded targets only (``"binary"``, ``"magnitude"``, ``"kl"``,
+            ``"advantage"``; as ``eta`` by ``"soft"`` only), so that the experiment default
+            (``comm.teacher.percentile``) does not stand in the way of another target.
+        class_balanced: see :func:`gate_loss`; binary targets (every target but ``"soft"``).
 
     The defaults here are the paper's Eq. 29 (``eps = 0``); the experiments' default
     target is :class:`~ucmar.config.TeacherConfig`'s (docs/components.md).
@@ -385,8 +403,7 @@ def message_statistics(
     z_full = fuse(z_obs, tensordict.get(keys.MESSAGE))
     logits_obs, logits_full = head(z_obs), head(z_full)
     rel = (z_full - z_obs).norm(dim=-1) / z_obs.norm(dim=-1).clamp_min(1e-12)
-    log_p_full = torch.log_softmax(logits_full, -1)
-    kl = (log_p_full.exp() * (log_p_full - torch.log_softmax(logits_obs, -1))).sum(-1)
+    kl = message_kl(logits_obs, logits_full)
     dh = entropy_reduction(logits_obs, logits_full)
     out = dict.fromkeys(("message_rel_change", "message_kl", "dh_q10", "dh_q50", "dh_q90",
                          "dh_above_eps"), float("nan"))
