@@ -5,8 +5,8 @@ For each run folder, the final ``checkpoint.pt`` is evaluated on the same held-o
 instances of its own env (the eval split, the run's ``eval.seed``, sampled actions) once
 per threshold, with the gate ``g = 1[g_hat > tau_g]``: ``tau_g = 0`` opens every gate of an
 active agent (always-on execution), ``tau_g = 1`` closes them all, and the run's own
-``comm.tau_g`` repeats its ``results.json``. Only the executed threshold changes; the
-weights are the trained ones. A gate whose ``g_hat`` ranks the steps by how much a message
+execution threshold (``comm.tau_exec``, else ``comm.tau_g``) repeats its
+``results.json``. Only the executed threshold changes; the weights are the trained ones. A gate whose ``g_hat`` ranks the steps by how much a message
 is worth traces a curve above the random gate's (``random`` at ``p``, a line of separate
 runs) at the same rate. Prints one row per run and threshold, then the mean over runs with
 a 95% Student-t interval.
@@ -46,7 +46,7 @@ def sweep(run: Path, thresholds: list[float], episodes: int,
                   hard_gate=gate, head=policy.parts.head, **extra)
     out = {}
     for tau in thresholds:
-        gate.threshold = tau
+        gate.threshold = gate.execution_threshold = tau  # the executed one, inside hard_gates
         result = evaluate_policy(policy.actor, env_cfg, **kwargs)
         out[tau] = {m: float(result.episodes[m].float().mean()) for m in SHOWN}
     return out

@@ -115,6 +115,10 @@ class CommConfig:
     gate_value: float = 1.0  # for gate=constant
     gate_p: float = 0.5  # for gate=random
     tau_g: float = 0.5  # hard-gate threshold at execution (Eq. 21)
+    # student gate only: the threshold at held-out evaluation and in the exported policies
+    # (beyond the paper: an operating point on the gate's cost-utility curve, chosen on
+    # validation maps); null: tau_g, the threshold that training used
+    tau_exec: float | None = None
     gate_detach: bool = True  # the student gate reads z_obs without gradient (G_phi only)
     # straight_through (hard g, ST gradient) | soft (g_hat) | sampled (g ~ Bernoulli(g_hat), ST)
     gate_mode: str = "straight_through"
@@ -368,6 +372,8 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if offset_clip is not None:
         if not isinstance(offset_clip, int) or isinstance(offset_clip, bool) or offset_clip < 1:
             bad("comm.relative_position", offset_clip, "null or an integer >= 1")
+    if cfg.comm.tau_exec is not None and not 0.0 <= cfg.comm.tau_exec <= 1.0:
+        bad("comm.tau_exec", cfg.comm.tau_exec, "null or a number in [0, 1]")
     for path in ("comm.tau_g", "comm.gate_p", "comm.gate_value", "comm.gate_explore",
                  "algo.gamma", "algo.gae_lambda",
                  "env.reward.gamma"):

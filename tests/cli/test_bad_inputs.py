@@ -68,7 +68,8 @@ CASES = {
     "unknown key (Hydra)": (["bogus=1"], "Could not override 'bogus'"),
     "unknown strategy preset (Hydra)": (
         ["comm=bogus"], "Could not find 'comm/bogus'; Available options in 'comm': always, "
-                        "ic3net, ic3net_rnn, nearest, none, random, tarmac, tarmac_rnn, ucmar"),
+                        "ic3net, ic3net_rnn, nearest, none, random, tarmac, tarmac_rnn, ucmar, "
+                        "ucmar_kl"),
     "unknown env preset (Hydra)": (["env=bogus"], "'env': file, mazes, random, warehouse"),
     "wrong type (Hydra)": (["env.size=abc"], "Value 'abc' of type 'str' could not be converted"),
 }

@@ -178,7 +178,7 @@ def test_actor_logits_permutation_equivariant(name, overrides, agent_td):
 @pytest.mark.parametrize("case", ["no_neighbours", "one_agent", "all_inactive"])
 def test_no_nan_in_degenerate_cases(name, case, agent_td):
     torch.manual_seed(0)
-    overrides = dict(radius=0.0) if name in ("ucmar", "always", "random", "nearest") else {}
+    overrides = dict(radius=0.0) if comm_preset(name).messenger == "attention" else {}
     parts = build_strategy(name, **SMALL, **overrides)
     if case == "no_neighbours":
         td = agent_td(n=4, positions=torch.tensor([[[0, 0], [0, 2], [0, 4], [0, 6]]] * 2))

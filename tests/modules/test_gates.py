@@ -374,3 +374,30 @@ def test_sampled_student_gate_draws_at_its_probability_and_replays():
     replay.get(keys.GATE_WEIGHT).sum().backward()
     assert gate.net[-1].bias.grad.item() == pytest.approx(4000 * 0.3 * 0.7, rel=1e-4)
     assert len(gate.in_keys) == 3  # the transition marker is read for the replay
+
+
+def test_execution_threshold_applies_inside_hard_gates_only():
+    """tau_exec: g_hat = 0.45 is closed at the training threshold 0.5 (collection, the loss)
+    and open at the execution threshold 0.4 (inside hard_gates: evaluation, exports)."""
+    from ucmar.modules import hard_gates
+
+    gate = StudentGate(d=4, hidden=3, threshold=0.5, execution_threshold=0.4)
+    with torch.no_grad():
+        gate.net[-1].weight.zero_()
+        gate.net[-1].bias.fill_(math.log(0.45 / 0.55))
+    z = torch.randn(1, 5, 4)
+    for kind in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC):
+        with set_exploration_type(kind):
+            assert gate(z_td(z)).get(keys.GATE).eq(0).all()
+    with hard_gates(gate):
+        assert gate.threshold == 0.4
+        assert gate(z_td(z)).get(keys.GATE).eq(1).all()
+    assert gate.threshold == 0.5 and gate.hard is None  # restored
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert gate(z_td(z)).get(keys.GATE).eq(0).all()
+    # without one, execution repeats training
+    plain = constant_student(math.log(0.45 / 0.55))
+    with hard_gates(plain):
+        assert plain.threshold == 0.5 and plain(z_td(z)).get(keys.GATE).eq(0).all()
+    with pytest.raises(ValueError, match="execution_threshold"):
+        StudentGate(d=4, execution_threshold=1.5)

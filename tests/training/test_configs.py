@@ -2,7 +2,7 @@
 
 import subprocess
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import pytest
@@ -181,6 +181,7 @@ def test_launchers_compose(launcher, target):
     ("comm.selector.radius=-1", "comm.selector.radius=-1"),
     ("comm.selector.top_k=0", "comm.selector.top_k=0"),
     ("comm.tau_g=1.5", "comm.tau_g=1.5"),
+    ("comm.tau_exec=-0.2", "comm.tau_exec=-0.2.*null or a number in \\[0, 1\\]"),
     ("comm.relative_position=0", "comm.relative_position=0.*integer >= 1"),
     ("comm.gate_p=-0.1", "comm.gate_p=-0.1"),
     ("algo.total_frames=0", "algo.total_frames=0"),
@@ -201,6 +202,16 @@ def test_relative_position_is_accepted_by_every_messenger(comm):
     cfg = validate(to_dataclass(compose_cfg([f"comm={comm}", "comm.relative_position=3",
                                              "run_dir=."])))
     assert cfg.comm.relative_position == 3
+
+
+def test_ucmar_kl_is_ucmar_with_the_kl_teacher_and_an_execution_threshold():
+    """The preset changes the teacher's target and the execution threshold, nothing else."""
+    kl = comm_preset("ucmar_kl")
+    assert (kl.teacher.target, kl.tau_exec, kl.tau_g) == ("kl", 0.4, 0.5)
+    assert replace(kl, name="ucmar", teacher=comm_preset("ucmar").teacher,
+                   tau_exec=None) == comm_preset("ucmar")
+    gate = build_policy(kl, ModelConfig(), 11).parts.gate
+    assert (gate.threshold, gate.execution_threshold) == (0.5, 0.4)
 
 
 def test_unknown_key_is_refused():

@@ -7,6 +7,7 @@ from collections.abc import Iterable
 
 STYLES = {  # the paper's colours where it names them (ours blue dashed, always orange, ...)
     "ucmar": dict(color="tab:blue", ls="--", marker="o"),
+    "ucmar_kl": dict(color="tab:cyan", ls="--", marker="o"),
     "always": dict(color="tab:orange", ls="-", marker="s"),
     "none": dict(color="tab:green", ls="-", marker="*"),
     "random@0.25": dict(color="#b39ddb", ls="-", marker="v"),
@@ -16,7 +17,7 @@ STYLES = {  # the paper's colours where it names them (ours blue dashed, always 
     "ic3net": dict(color="tab:red", ls="-", marker="P"),
     "tarmac": dict(color="tab:brown", ls="-", marker="X"),
 }
-METHOD_ORDER = ("ucmar", "always", "random@0.25", "random@0.5", "random@0.75", "nearest",
+METHOD_ORDER = ("ucmar", "ucmar_kl", "always", "random@0.25", "random@0.5", "random@0.75", "nearest",
                 "none", "ic3net", "tarmac")
 
 def method_id(strategy: str, gate_p: float | None = None) -> str:

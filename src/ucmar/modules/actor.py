@@ -60,7 +60,8 @@ class ActorParts:
 def _make_gate(gate: str, d: int, gate_value: float, gate_p: float, tau_g: float,
                gate_detach: bool = True,
                gate_mode: str = CommConfig.gate_mode,
-               gate_explore: float = CommConfig.gate_explore) -> TensorDictModuleBase:
+               gate_explore: float = CommConfig.gate_explore,
+               tau_exec: float | None = CommConfig.tau_exec) -> TensorDictModuleBase:
     """The gate named ``gate`` (one of :data:`ucmar.config.GATES`)."""
     if gate == "constant":
         return ConstantGate(gate_value)
@@ -68,7 +69,7 @@ def _make_gate(gate: str, d: int, gate_value: float, gate_p: float, tau_g: float
         return RandomGate(gate_p)
     if gate == "student":
         return StudentGate(d, hidden=d, threshold=tau_g, detach_input=gate_detach,
-                           mode=gate_mode, explore=gate_explore)
+                           mode=gate_mode, explore=gate_explore, execution_threshold=tau_exec)
     if gate == "ic3net":
         return IC3NetGate(d)
     raise ValueError(f"gate={gate!r} is not valid; expected one of {list(GATES)}")
@@ -101,6 +102,7 @@ def build_actor(
     gate_value: float = CommConfig.gate_value,
     gate_p: float = CommConfig.gate_p,
     tau_g: float = CommConfig.tau_g,
+    tau_exec: float | None = CommConfig.tau_exec,
     gate_detach: bool = CommConfig.gate_detach,
     gate_mode: str = CommConfig.gate_mode,
     gate_explore: float = CommConfig.gate_explore,
@@ -135,7 +137,8 @@ def build_actor(
     Args:
         messenger: ``"none"``, ``"attention"``, ``"tarmac"`` or ``"ic3net"``.
         gate: ``"constant"`` (``gate_value``), ``"random"`` (``gate_p``), ``"student"``
-            (threshold ``tau_g``) or ``"ic3net"``.
+            (threshold ``tau_g``; ``tau_exec``, when set, at execution: inside
+            :func:`~ucmar.modules.gates.hard_gates`) or ``"ic3net"``.
         gate_detach: the student gate reads ``z_obs`` without gradient (see
             :class:`StudentGate`).
         gate_mode: the student gate's weight, ``"straight_through"`` (the hard ``g`` with a
@@ -177,7 +180,7 @@ def build_actor(
     core = RecurrentCore(d, cell=recurrent) if recurrent is not None else None
     if gate_module is None:
         gate_module = _make_gate(gate, d, gate_value, gate_p, tau_g, gate_detach, gate_mode,
-                                 gate_explore)
+                                 gate_explore, tau_exec)
     needs_selector = messenger == "attention" or (messenger == "tarmac" and tarmac_neighbours)
     if messenger_module is None:
         messenger_module = _make_messenger(messenger, d, message_dim, rounds, tarmac_neighbours,

@@ -61,17 +61,23 @@ _TRANSITION = ("next", *keys.REWARD)  # present in a stored transition only
 @contextmanager
 def hard_gates(gate) -> Iterator[None]:
     """Within this block, ``gate`` (if it has a ``hard`` switch, as the student and IC3Net
-    gates do) runs in execution mode (Eq. 21-22); its setting comes back on exit. A gate
-    without the switch, or ``None``, is left alone."""
+    gates do) runs in execution mode (Eq. 21-22), and a student gate with an
+    ``execution_threshold`` thresholds at it; its settings come back on exit. A gate
+    without the switch, or ``None``, is left alone. Every execution path (held-out
+    evaluation, the exported ``policy.pt`` and ``policy.pt2``) runs inside this block."""
     if gate is None or not hasattr(gate, "hard"):
         yield
         return
-    previous = gate.hard
+    previous = gate.hard, getattr(gate, "threshold", None)
     gate.hard = True
+    if getattr(gate, "execution_threshold", None) is not None:
+        gate.threshold = gate.execution_threshold
     try:
         yield
     finally:
-        gate.hard = previous
+        gate.hard = previous[0]
+        if previous[1] is not None:
+            gate.threshold = previous[1]
 
 
 def execution_mode(hard: bool | None) -> bool:
@@ -176,6 +182,10 @@ class StudentGate(_Gate):
             (:data:`ucmar.config.GATE_MODES`).
         explore: ``eps``, the probability that collection opens a closed gate (above);
             0 (default): the paper's gate.
+        execution_threshold: the threshold inside :func:`hard_gates` (held-out
+            evaluation, exports) in place of ``threshold`` (beyond the paper: an operating
+            point on the gate's cost-utility curve); None (default): ``threshold``, so
+            execution repeats training. Collection and the loss never use it.
     """
 
     def __init__(
@@ -187,6 +197,7 @@ class StudentGate(_Gate):
         detach_input: bool = True,
         mode: str = CommConfig.gate_mode,
         explore: float = CommConfig.gate_explore,
+        execution_threshold: float | None = CommConfig.tau_exec,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE, _TRANSITION),
         out_keys: Sequence[NestedKey] = (*_GATE_KEYS, keys.GATE_EXPLORE),
@@ -208,6 +219,11 @@ class StudentGate(_Gate):
         self.mode = mode
         self.net = nn.Sequential(nn.Linear(d, hidden), nn.ELU(), nn.Linear(hidden, 1))
         self.threshold = float(threshold)
+        if execution_threshold is not None and not 0.0 <= execution_threshold <= 1.0:
+            raise ValueError("execution_threshold must lie in [0, 1] or be None, got "
+                             f"execution_threshold={execution_threshold!r}")
+        self.execution_threshold = (None if execution_threshold is None
+                                    else float(execution_threshold))
         self.hard = hard
         self.detach_input = detach_input
 

@@ -73,7 +73,8 @@ def actor_kwargs(comm: CommConfig, model: ModelConfig, obs_size: int = 11,
     """The :func:`~ucmar.modules.actor.build_actor` arguments a config asks for."""
     sel = comm.selector
     return dict(messenger=comm.messenger, gate=comm.gate, gate_value=comm.gate_value,
-                gate_p=comm.gate_p, tau_g=comm.tau_g, gate_detach=comm.gate_detach,
+                gate_p=comm.gate_p, tau_g=comm.tau_g, tau_exec=comm.tau_exec,
+                gate_detach=comm.gate_detach,
                 gate_mode=comm.gate_mode, gate_explore=comm.gate_explore,
                 message_init=comm.message_init,
                 relative_position=comm.relative_position,
@@ -115,10 +116,10 @@ def build_from_config(comm: CommConfig, model: ModelConfig, obs_size: int,
     return Policy(parts, critic, teacher)
 
 
-# the paper's seven, and the recurrent forms of IC3Net and TarMAC as in their own papers
-# (their presets name the cell: comm.core)
+# the paper's seven, the recurrent forms of IC3Net and TarMAC as in their own papers
+# (their presets name the cell: comm.core), and ucmar with I2C's teacher (ucmar_kl)
 for _name in ("none", "always", "random", "nearest", "ic3net", "tarmac", "ucmar",
-              "ic3net_rnn", "tarmac_rnn"):
+              "ic3net_rnn", "tarmac_rnn", "ucmar_kl"):
     register_strategy(_name)(build_from_config)
 
 
