@@ -37,7 +37,8 @@ def test_every_strategy_trains_with_finite_losses(tiny, name):
         for k, v in row.items():
             if k.startswith("loss_"):
                 assert torch.isfinite(torch.tensor(float(v))), (k, v)
-    assert ("loss_gate" in rows[0]) == (name == "ucmar")
+    # a teacher's gate loss exactly where there is a student gate
+    assert ("loss_gate" in rows[0]) == (STRATEGY_CONFIGS[name].gate == "student")
     run = Path(cfg.run_dir)
     assert (run / "checkpoint.pt").is_file() and (run / "config.yaml").is_file()
 
