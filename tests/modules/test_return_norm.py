@@ -62,6 +62,12 @@ def test_the_critic_maps_its_heads_back_to_return_units():
     # no message, no residual: still exactly 0
     closed = normed(critic_td(z_obs, z_obs.clone()))
     assert closed.get(keys.QUANTILES_DELTA).abs().max().item() == 0.0
+    # only the active agents' targets count: (2, 6) of ((2, 6), (100, -100))
+    masked = ResidualQuantileCritic(d=8, n_quantiles=4, hidden=16, value_norm=True)
+    masked.observe_returns(torch.tensor([[[2.0], [100.0]], [[6.0], [-100.0]]]),
+                           torch.tensor([[True, False], [True, False]]))
+    assert masked.return_norm.mean.item() == pytest.approx(4.0)
+    assert masked.return_norm.std.item() == pytest.approx(2.0)
     plain.observe_returns(torch.tensor([9.0]))  # without value_norm: a no-op
     assert plain.return_norm is None
 

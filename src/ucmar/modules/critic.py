@@ -114,11 +114,12 @@ class ResidualQuantileCritic(TensorDictModuleBase):
         learn: standardised with ``return_norm``, unchanged without it."""
         return returns if self.return_norm is None else self.return_norm.normalise(returns)
 
-    def observe_returns(self, targets: torch.Tensor) -> None:
-        """Update the return statistics with a rollout's value targets (the active agents');
-        a no-op without value normalisation."""
+    def observe_returns(self, targets: torch.Tensor, active: torch.Tensor | None = None) -> None:
+        """Update the return statistics with a rollout's value targets ``(*B, N, 1)``, those
+        of the ``active`` ``(*B, N)`` agents when given; a no-op (no work at all) without
+        value normalisation."""
         if self.return_norm is not None:
-            self.return_norm.update(targets)
+            self.return_norm.update(targets if active is None else targets[active])
 
     def base_quantiles(
         self, z_obs: torch.Tensor, active: torch.Tensor | None = None

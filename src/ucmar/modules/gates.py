@@ -68,16 +68,16 @@ def hard_gates(gate) -> Iterator[None]:
     if gate is None or not hasattr(gate, "hard"):
         yield
         return
-    previous = gate.hard, getattr(gate, "threshold", None)
+    previous_hard, previous_threshold = gate.hard, getattr(gate, "threshold", None)
     gate.hard = True
     if getattr(gate, "execution_threshold", None) is not None:
         gate.threshold = gate.execution_threshold
     try:
         yield
     finally:
-        gate.hard = previous[0]
-        if previous[1] is not None:
-            gate.threshold = previous[1]
+        gate.hard = previous_hard
+        if previous_threshold is not None:
+            gate.threshold = previous_threshold
 
 
 def execution_mode(hard: bool | None) -> bool:

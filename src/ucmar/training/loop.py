@@ -140,8 +140,7 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
                 loss_fn.value_estimator(batch)
             # value normalisation (model.value_norm): this rollout's targets join the return
             # statistics before the critic trains on them (a no-op without it)
-            policy.critic.observe_returns(
-                batch.get(keys.VALUE_TARGET)[batch.get(keys.ACTIVE)])
+            policy.critic.observe_returns(batch.get(keys.VALUE_TARGET), batch.get(keys.ACTIVE))
             # the message's effect and dH on this rollout, before the update trains on it
             message_row = message_statistics(batch, policy.parts.head.logits,
                                              policy.parts.fusion.fuse, eps=cfg.comm.teacher.eps,
