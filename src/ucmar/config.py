@@ -57,6 +57,9 @@ class RewardConfig:
     that steps off its goal loses it again). ``shaping`` adds potential-based shaping on
     the shortest-path distance to the goal (it leaves the optimal policy unchanged).
     ``team=True`` gives every agent the mean of the individual rewards.
+    ``neighbour_weight`` (beyond the paper) adds to each agent's reward that weight times
+    the mean reward of the other agents within its view (Chebyshev distance at most
+    ``obs_radius`` after the move): a share in the progress of the agents it can block.
 
     These class defaults are POGEMA's own reward (what :class:`~ucmar.envs.PogemaEnv`
     gives without a ``reward``); the experiments' default is :class:`EnvConfig`'s.
@@ -66,6 +69,7 @@ class RewardConfig:
     step_cost: float = 0.0
     shaping: float = 0.0
     team: bool = False
+    neighbour_weight: float = 0.0  # r_i + w * mean_{j in view of i, j != i} r_j; 0 = off
     # discount of the shaping potential, gamma Phi(s') - Phi(s): 1.0 = the undiscounted
     # potential, the plain progress d(t-1) - d(t) (default: it learned better, see
     # docs/results.md); null = algo.gamma (filled in by to_dataclass)
@@ -389,7 +393,7 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
         if not _get(cfg, path) > 0:
             bad(path, _get(cfg, path), "a number > 0")
     for path in ("algo.beta_v", "algo.beta_g", "algo.beta_c", "algo.beta_e", "algo.comm_penalty",
-                 "comm.teacher.eps"):
+                 "comm.teacher.eps", "env.reward.neighbour_weight"):
         if not _get(cfg, path) >= 0:
             bad(path, _get(cfg, path), "a number >= 0")
     if cfg.algo.num_envs * cfg.algo.rollout_steps < cfg.algo.minibatches:

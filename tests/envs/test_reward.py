@@ -6,7 +6,7 @@ import torch
 from test_env import LEFT, RIGHT, WAIT, scripted
 
 from ucmar import keys
-from ucmar.config import ExperimentConfig, to_dataclass
+from ucmar.config import ConfigError, ExperimentConfig, to_dataclass, validate
 from ucmar.envs import make_env
 
 
@@ -74,3 +74,38 @@ def test_team_reward_is_the_same_mean_for_every_agent():
     team = rewards(make_env("file", **kwargs, reward={**reward, "team": True}),
                    [[RIGHT, WAIT], [RIGHT, LEFT]])
     assert team.tolist() == [pytest.approx([0.25, 0.25]), pytest.approx([0.725, 0.725])]
+
+
+def test_neighbour_weight_adds_the_mean_reward_of_the_agents_in_view():
+    # row 0 "a.A..cC", row 1 "b..B...", view radius 1, shaping 0.5 (undiscounted).
+    # a steps right (d 2 -> 1): 0.5; b waits (d 3 -> 3): 0; c steps onto its goal: 1 + 0.5.
+    # After the move a (0, 1) and b (1, 0) are 1 apart (Chebyshev), c (0, 6) is 5 and 6
+    # away from them. With w = 0.5: a 0.5 + 0.5 * 0 = 0.5, b 0 + 0.5 * 0.5 = 0.25,
+    # c 1.5 + 0 (no agent in view) = 1.5.
+    kwargs = dict(num_agents=3, map_str="a.A..cC\nb..B...", max_steps=5, obs_radius=1)
+    step = [[RIGHT, WAIT, RIGHT]]
+    own = rewards(make_env("file", **kwargs, reward={"shaping": 0.5}), step)
+    assert own[0].tolist() == pytest.approx([0.5, 0.0, 1.5])
+    shared = rewards(make_env("file", **kwargs,
+                              reward={"shaping": 0.5, "neighbour_weight": 0.5}), step)
+    assert shared[0].tolist() == pytest.approx([0.5, 0.25, 1.5])
+
+
+def test_neighbour_weight_counts_only_agents_within_the_view():
+    # row 0 "a.A..cC", row 1 "...b..B"; a, b and c each step right: a (d 2 -> 1) 0.5,
+    # b (d 3 -> 2) 0.5, c onto its goal 1.5. After the move a (0, 1), b (1, 4), c (0, 6):
+    # a-b 3 apart, b-c 2, a-c 5. View radius 1: nobody in view, nothing shared. Radius 2:
+    # b and c see each other, w = 0.5: a 0.5, b 0.5 + 0.5 * 1.5 = 1.25, c 1.5 + 0.5 * 0.5
+    # = 1.75.
+    step = [[RIGHT, RIGHT, RIGHT]]
+    reward = {"shaping": 0.5, "neighbour_weight": 0.5}
+    got = {radius: rewards(make_env("file", num_agents=3, map_str="a.A..cC\n...b..B",
+                                    max_steps=5, obs_radius=radius, reward=reward), step)[0]
+           for radius in (1, 2)}
+    assert got[1].tolist() == pytest.approx([0.5, 0.5, 1.5])
+    assert got[2].tolist() == pytest.approx([0.5, 1.25, 1.75])
+
+
+def test_negative_neighbour_weight_is_refused_by_name():
+    with pytest.raises(ConfigError, match="env.reward.neighbour_weight"):
+        validate(to_dataclass({"env": {"reward": {"neighbour_weight": -0.5}}}))

@@ -278,9 +278,21 @@ class PogemaBatch:
             potential = cfg.shaping * (d0 - gamma * d1)  # gamma Phi(s') - Phi(s), Phi = -shaping d
             r = r + np.where(reachable, potential, 0.0).astype(np.float32)
         r = (r - cfg.step_cost) * active_before
+        if cfg.neighbour_weight:
+            r = r + cfg.neighbour_weight * self._neighbour_mean(r, active_before)
         if cfg.team:
             r = np.repeat(r.mean(-1, keepdims=True), self.num_agents, -1)
         return r.astype(np.float32)
+
+    def _neighbour_mean(self, r, active_before):
+        """(B, N): the mean of ``r`` over the other agents active at ``t-1`` that stand
+        within agent i's view (Chebyshev distance <= obs_radius) after the move; 0 where
+        there are none."""
+        offset = np.abs(self._pos[:, :, None, :] - self._pos[:, None, :, :]).max(-1)
+        near = (offset <= self.obs_radius) & active_before[:, None, :] & active_before[:, :, None]
+        near &= ~np.eye(self.num_agents, dtype=bool)
+        count = near.sum(-1)
+        return np.where(count > 0, (near * r[:, None, :]).sum(-1) / np.maximum(count, 1), 0.0)
 
     # ------------------------------------------------------------------ views
     def observation(self) -> np.ndarray:
