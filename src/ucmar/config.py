@@ -157,6 +157,19 @@ class ModelConfig:
 
 
 @dataclass
+class ImitationConfig:
+    """Behaviour cloning of prioritised planning before PPO (beyond the paper; SCRIMP and
+    PRIMAL imitate a centralised planner too): ``ucmar.training.imitation``."""
+
+    episodes: int = 0  # demonstration episodes (instances the planner solves); 0: none
+    epochs: int = 4  # passes over the demonstrations
+    minibatch: int = 32  # env steps (each with all N agents) per update
+    lr: float = 1e-3
+    attempts: int = 10  # priority orders the planner tries per instance
+    critic: bool = True  # also fit the critic to the demonstrations' discounted returns
+
+
+@dataclass
 class AlgoConfig:
     total_frames: int = 100_000  # env steps summed over the env batch
     num_envs: int = 16
@@ -185,6 +198,7 @@ class AlgoConfig:
     kappa: float = 0.05
     precision: str = "fp32"  # fp32 | bf16: bf16 autocast of the observation encoder
     compile: bool = False  # torch.compile the observation encoder (eager on failure)
+    imitation: ImitationConfig = field(default_factory=ImitationConfig)
 
 
 @dataclass
@@ -362,7 +376,8 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
                 "model.conv_channels", "model.message_dim", "model.quantiles", "comm.rounds",
                 "algo.total_frames", "algo.num_envs", "algo.rollout_steps", "algo.epochs",
                 "algo.minibatches", "algo.bptt_length", "eval.episodes", "eval.num_envs",
-                "checkpoint_every"]
+                "checkpoint_every", "algo.imitation.epochs", "algo.imitation.minibatch",
+                "algo.imitation.attempts"]
     for path in positive:
         value = _get(cfg, path)
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -388,8 +403,14 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
             bad(path, value, "a number in [0, 1]")
     if cfg.comm.teacher.percentile is not None and not 0.0 < cfg.comm.teacher.percentile < 100.0:
         bad("comm.teacher.percentile", cfg.comm.teacher.percentile, "null or a number in (0, 100)")
+    episodes = cfg.algo.imitation.episodes
+    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 0:
+        bad("algo.imitation.episodes", episodes, "an integer >= 0 (0: no imitation)")
+    if episodes and recurrent_cell(cfg.comm, cfg.model) is not None:
+        bad("algo.imitation.episodes", episodes,
+            "0 with a recurrent core (behaviour cloning trains feed-forward policies only)")
     for path in ("algo.lr", "algo.clip_epsilon", "algo.max_grad_norm", "algo.kappa",
-                 "comm.teacher.eta", "eval.temperature"):
+                 "comm.teacher.eta", "eval.temperature", "algo.imitation.lr"):
         if not _get(cfg, path) > 0:
             bad(path, _get(cfg, path), "a number > 0")
     for path in ("algo.beta_v", "algo.beta_g", "algo.beta_c", "algo.beta_e", "algo.comm_penalty",

@@ -70,3 +70,5 @@ STATE_VALUE = agents("state_value")  # (*B, N, 1) V_wc = mean_k Q_wc, read by GA
 VALUE_UNCERTAINTY = agents("value_uncertainty")  # (*B, N, 1) range z_K - z_1 (Eq. 7)
 ADVANTAGE = agents("advantage")  # (*B, N, 1)
 VALUE_TARGET = agents("value_target")  # (*B, N, 1) lambda-return target
+# int64 (*B, N): the prioritised planner's action, what behaviour cloning imitates
+EXPERT_ACTION = agents("expert_action")

@@ -4,6 +4,7 @@ Names (relative to the run directory)::
 
     config.yaml          the validated experiment config
     metrics.csv          one row per training iteration
+    imitation.csv        one row per behaviour-cloning epoch (only with algo.imitation)
     checkpoint.pt        the resumable training state (:mod:`ucmar.training.checkpoint`)
     results.json         the summary of the evaluation after training
     eval_episodes.csv    one row per (policy, held-out episode)
@@ -38,6 +39,7 @@ from pathlib import Path
 
 CONFIG_YAML = "config.yaml"
 METRICS_CSV = "metrics.csv"
+IMITATION_CSV = "imitation.csv"
 CHECKPOINT = "checkpoint.pt"
 RESULTS_JSON = "results.json"
 EVAL_EPISODES_CSV = "eval_episodes.csv"
@@ -49,8 +51,8 @@ MAP_PNG = f"{FIGURES}/map.png"
 CURVES_PNG = f"{FIGURES}/training_curves.png"
 HYDRA_DIR = ".hydra"
 # the files a run writes itself (their temporaries are the ones cleaned up)
-RUN_FILES = (CONFIG_YAML, METRICS_CSV, CHECKPOINT, RESULTS_JSON, EVAL_EPISODES_CSV, POLICY,
-             DIVERGED_JSON)
+RUN_FILES = (CONFIG_YAML, METRICS_CSV, IMITATION_CSV, CHECKPOINT, RESULTS_JSON,
+             EVAL_EPISODES_CSV, POLICY, DIVERGED_JSON)
 # a folder holding any of these holds a run (training has started there)
 RUN_MARKERS = (METRICS_CSV, CHECKPOINT, RESULTS_JSON)
 _TMP_SUFFIX = ".tmp"

@@ -27,7 +27,7 @@ from ucmar.metrics import TASK_METRICS, episode_metrics, message_degree
 from ucmar.modules.policy import Policy
 from ucmar.preflight import planned_iterations, refuse_existing_run
 from ucmar.strategies import build_policy
-from ucmar.training import minibatches
+from ucmar.training import imitation, minibatches
 from ucmar.training.advantages import penalise_communication
 from ucmar.training.checkpoint import (
     CHECKPOINT_NAME,
@@ -105,6 +105,8 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
     divergence = DivergenceReport(run_dir, start)
     run_files.write_text(run_dir / run_files.CONFIG_YAML,
                          yaml.safe_dump(as_dict(cfg), sort_keys=False))
+    if state is None and algo.imitation.episodes:  # behaviour cloning of the planner first
+        run_files.write_csv(run_dir / run_files.IMITATION_CSV, imitation.pretrain(policy, cfg))
 
     # the actor and then the critic: each step carries its V_wc, which GAE reuses
     collector = Collector(
