@@ -92,11 +92,14 @@ def space_time_astar(free: np.ndarray, start, goal, dist: np.ndarray,
     ``(T + 1, 2)`` positions (held on the goal after arrival), or ``None`` if there is none
     within the horizon ``T``. ``free``: ``(H, W)`` bool; ``dist``: ``(H, W)`` static moves
     to ``goal`` (the admissible, consistent heuristic). ``following=False`` also forbids
-    entering a cell that a planned agent holds at the step before."""
+    entering a cell that a planned agent holds the step before, and holding one that a
+    planned agent enters the step after."""
     horizon, (h, w) = reserved.horizon, free.shape
     start, goal = (int(start[0]), int(start[1])), (int(goal[0]), int(goal[1]))
     if dist[start] >= _UNREACHABLE or reserved.vertex[0][start]:
         return None
+    if not following and horizon >= 1 and reserved.vertex[1][start]:
+        return None  # a planned agent enters the start at once: it would follow this one
     earliest_end = int(reserved.last[goal]) + 1  # stay on the goal only after its last use
     seen = np.zeros((horizon + 1, h, w), dtype=bool)
     parent: dict[tuple[int, int, int], tuple[int, int, int]] = {}
@@ -117,7 +120,10 @@ def space_time_astar(free: np.ndarray, start, goal, dist: np.ndarray,
                 continue
             if seen[t + 1, nr, nc] or vertex[t + 1, nr, nc] or edge[t, r, c, a]:
                 continue
-            if not following and a and vertex[t, nr, nc]:
+            # no following, either way: not into a cell a planned agent left, nor into
+            # one it enters next (it would follow this agent out, or collide)
+            if not following and ((a and vertex[t, nr, nc])
+                                  or (t + 2 <= horizon and vertex[t + 2, nr, nc])):
                 continue
             d = int(dist[nr, nc])
             if t + 1 + d > horizon:

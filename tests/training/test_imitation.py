@@ -1,0 +1,104 @@
+"""Behaviour cloning of prioritised planning: the demonstrations hold the planner's moves and
+the discounted returns that followed, cloning fits them, and the loop runs it first."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from ucmar import keys, run_files
+from ucmar.config import (
+    ConfigError,
+    EnvConfig,
+    ImitationConfig,
+    ModelConfig,
+    RewardConfig,
+    comm_preset,
+    validate,
+)
+from ucmar.envs.pogema import MOVES
+from ucmar.strategies import build_policy
+from ucmar.training.imitation import clone, collect_demonstrations
+from ucmar.training.loop import train
+
+GOAL_ONLY = RewardConfig(goal=1.0, step_cost=0.0, shaping=0.0)
+
+
+def one_agent_env():
+    return EnvConfig(family="random", num_agents=1, size=8, max_steps=32, on_target="nothing",
+                     collision_system="soft", reward=GOAL_ONLY, map_options={"density": 0.2})
+
+
+def test_one_agent_demonstration_is_its_shortest_trip_with_the_discounted_goal_reward():
+    """Alone, the planner walks a shortest path: each kept step's action moves the agent to
+    the next kept step's position, the episode ends on the goal (the last action enters it),
+    and with only the goal reward (1 on arrival) the return at step t of a trip of M steps
+    is gamma^(M - 1 - t)."""
+    gamma = 0.9
+    demos, summary = collect_demonstrations(one_agent_env(), 1, seed=0, gamma=gamma, num_envs=1)
+    m = demos.shape[0]
+    assert summary["solved_kept"] == 1 and summary["env_steps"] == m
+    pos = demos.get(keys.POSITION)[:, 0].numpy()
+    act = demos.get(keys.EXPERT_ACTION)[:, 0].numpy()
+    goal = demos.get(keys.GOAL)[0, 0].numpy()
+    after = pos + MOVES[act]
+    np.testing.assert_array_equal(after[:-1], pos[1:])
+    np.testing.assert_array_equal(after[-1], goal)
+    assert (act != 0).all()  # alone: never a wait
+    assert m >= np.abs(goal - pos[0]).sum()  # a shortest path on the map: at least the L1 distance
+    expected = gamma ** (m - 1 - np.arange(m))
+    np.testing.assert_allclose(demos.get(keys.VALUE_TARGET)[:, 0, 0].numpy(), expected, rtol=1e-6)
+    assert demos.get(keys.OBSERVATION).dtype == torch.uint8
+
+
+def test_demonstrations_keep_only_solved_episodes_and_as_many_as_asked():
+    env = replace(one_agent_env(), num_agents=6)
+    demos, summary = collect_demonstrations(env, 5, seed=1, gamma=0.99, num_envs=4)
+    assert summary["solved_kept"] == 5 and summary["instances"] >= 8
+    assert demos.get(keys.OBSERVATION).shape[1:] == (6, 3, 11, 11)
+    # every kept step is before its episode's end: at least one agent is not on its goal
+    on_goal = (demos.get(keys.POSITION) == demos.get(keys.GOAL)).all(-1)
+    assert not on_goal.all(-1).any()
+
+
+def test_cloning_fits_the_planner_actions():
+    """A few hundred agent-steps of 6-agent demonstrations, 30 epochs: the policy's most
+    likely action is the planner's on most of them (from chance, about 1/5)."""
+    env = replace(one_agent_env(), num_agents=6)
+    demos, _ = collect_demonstrations(env, 4, seed=2, gamma=0.99, num_envs=4)
+    torch.manual_seed(0)
+    policy = build_policy(comm_preset("none"), ModelConfig(hidden=32, conv_channels=8), 11, 3)
+    rows = clone(policy, demos, ImitationConfig(episodes=4, epochs=30, minibatch=8, lr=3e-3),
+                 kappa=0.05, beta_v=0.5, max_grad_norm=0.5)
+    assert len(rows) == 30
+    assert rows[0]["accuracy"] < 0.5 and rows[-1]["accuracy"] > 0.8
+    assert rows[-1]["loss_bc"] < rows[0]["loss_bc"] and rows[-1]["loss_critic"] < rows[0]["loss_critic"]
+
+
+def test_training_clones_first_and_writes_imitation_csv(tiny, tmp_path):
+    cfg = tiny(algo=replace(tiny().algo, imitation=ImitationConfig(episodes=2, epochs=2)))
+    cfg = replace(cfg, env=replace(cfg.env, on_target="nothing", collision_system="soft"))
+    train(cfg)
+    rows = (tmp_path / "run" / run_files.IMITATION_CSV).read_text().splitlines()
+    assert rows[0].startswith("instances,solved_kept") and len(rows) == 3  # header + 2 epochs
+
+
+@pytest.mark.parametrize("field,value,message", [
+    ("episodes", -1, "algo.imitation.episodes=-1"),
+    ("epochs", 0, "algo.imitation.epochs=0"),
+    ("lr", 0.0, "algo.imitation.lr=0.0"),
+])
+def test_bad_imitation_values_are_refused_by_name(tiny, field, value, message):
+    cfg = tiny()
+    cfg = replace(cfg, algo=replace(cfg.algo, imitation=replace(ImitationConfig(), **{field: value})))
+    with pytest.raises(ConfigError, match=message):
+        validate(cfg)
+
+
+def test_imitation_with_a_recurrent_core_is_refused(tiny):
+    cfg = tiny()
+    cfg = replace(cfg, model=replace(cfg.model, recurrent="gru"),
+                  algo=replace(cfg.algo, imitation=ImitationConfig(episodes=3)))
+    with pytest.raises(ConfigError, match="recurrent core"):
+        validate(cfg)
