@@ -95,9 +95,10 @@ def collect_demonstrations(env_cfg: EnvConfig, episodes: int, *, seed: int, gamm
             returns[t] = following_return
         block = torch.stack(steps)  # (T, B, N)
         block.set(keys.VALUE_TARGET, returns.unsqueeze(-1))
-        chunks.append(block[valid])
+        block = block[valid]
+        block.set(keys.OBSERVATION, block.get(keys.OBSERVATION).to(torch.uint8))  # 4x smaller
+        chunks.append(block)
     demos = torch.cat(chunks)
-    demos.set(keys.OBSERVATION, demos.get(keys.OBSERVATION).to(torch.uint8))
     summary = {"instances": tried, "solved_kept": kept, "env_steps": demos.shape[0],
                "agent_steps": int(demos.get(keys.ACTIVE).sum())}
     return demos, summary
