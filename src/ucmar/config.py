@@ -171,7 +171,7 @@ class ImitationConfig:
 
 @dataclass
 class AlgoConfig:
-    total_frames: int = 100_000  # env steps summed over the env batch
+    total_frames: int = 100_000  # env steps summed over the env batch; 0: imitation alone
     num_envs: int = 16
     rollout_steps: int = 64
     epochs: int = 4
@@ -374,7 +374,7 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
             bad(path, value, f"one of {list(allowed)}")
     positive = ["env.num_agents", "env.max_steps", "env.obs_radius", "model.hidden",
                 "model.conv_channels", "model.message_dim", "model.quantiles", "comm.rounds",
-                "algo.total_frames", "algo.num_envs", "algo.rollout_steps", "algo.epochs",
+                "algo.num_envs", "algo.rollout_steps", "algo.epochs",
                 "algo.minibatches", "algo.bptt_length", "eval.episodes", "eval.num_envs",
                 "checkpoint_every", "algo.imitation.epochs", "algo.imitation.minibatch",
                 "algo.imitation.attempts"]
@@ -406,6 +406,10 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     episodes = cfg.algo.imitation.episodes
     if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 0:
         bad("algo.imitation.episodes", episodes, "an integer >= 0 (0: no imitation)")
+    frames = cfg.algo.total_frames
+    if not isinstance(frames, int) or isinstance(frames, bool) or frames < (0 if episodes else 1):
+        bad("algo.total_frames", frames, "an integer >= 1 (0 only with algo.imitation.episodes "
+            "> 0: behaviour cloning alone, no PPO)")
     if episodes and recurrent_cell(cfg.comm, cfg.model) is not None:
         bad("algo.imitation.episodes", episodes,
             "0 with a recurrent core (behaviour cloning trains feed-forward policies only)")

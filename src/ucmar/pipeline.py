@@ -76,8 +76,10 @@ def run_experiment(cfg) -> dict:
     (run_dir / run_files.FIGURES).mkdir(exist_ok=True)
     render_map_instance(sample.instance(), run_dir / run_files.MAP_PNG,
                         title=f"a held-out {cfg.env.family} instance")
-    plot_training_curves(run_dir / run_files.METRICS_CSV, run_dir / run_files.CURVES_PNG,
-                         title=f"{cfg.comm.name} on {cfg.env.family} ({cfg.env.num_agents} agents)")
+    if (run_dir / run_files.METRICS_CSV).is_file():  # none after imitation alone
+        plot_training_curves(run_dir / run_files.METRICS_CSV, run_dir / run_files.CURVES_PNG,
+                             title=f"{cfg.comm.name} on {cfg.env.family} "
+                                   f"({cfg.env.num_agents} agents)")
     from ucmar.integrations.run_outputs import write_run_outputs
 
     write_run_outputs(policy, cfg, run_dir)  # policy.pt2 and figures/episode.gif

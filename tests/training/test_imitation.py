@@ -102,3 +102,29 @@ def test_imitation_with_a_recurrent_core_is_refused(tiny):
                   algo=replace(cfg.algo, imitation=ImitationConfig(episodes=3)))
     with pytest.raises(ConfigError, match="recurrent core"):
         validate(cfg)
+
+
+def test_imitation_alone_is_a_whole_run(tiny, tmp_path):
+    """algo.total_frames=0 with imitation: the cloned policy is evaluated and exported, its
+    checkpoint (iteration 0) resumes as a finished run, and there is no PPO log."""
+    from ucmar.pipeline import run_experiment
+    from ucmar.training.checkpoint import load_checkpoint
+
+    cfg = tiny(algo=replace(tiny().algo, total_frames=0,
+                            imitation=ImitationConfig(episodes=2, epochs=1)))
+    cfg = replace(cfg, env=replace(cfg.env, on_target="nothing", collision_system="soft"))
+    run = tmp_path / "run"
+    summary = run_experiment(cfg)
+    assert load_checkpoint(run / run_files.CHECKPOINT)["iteration"] == 0
+    assert not (run / run_files.METRICS_CSV).exists()
+    assert (run / run_files.RESULTS_JSON).is_file() and (run / run_files.POLICY).is_file()
+    assert 0.0 <= summary["eval"]["success_rate"][0] <= 1.0
+    stamp = (run / run_files.RESULTS_JSON).stat().st_mtime_ns
+    assert run_experiment(replace(cfg, resume=True))["seed"] == cfg.seed
+    assert (run / run_files.RESULTS_JSON).stat().st_mtime_ns == stamp  # nothing redone
+
+
+def test_zero_frames_without_imitation_is_refused(tiny):
+    cfg = tiny()
+    with pytest.raises(ConfigError, match="algo.total_frames=0"):
+        validate(replace(cfg, algo=replace(cfg.algo, total_frames=0)))

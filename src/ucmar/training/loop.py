@@ -107,6 +107,12 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
                          yaml.safe_dump(as_dict(cfg), sort_keys=False))
     if state is None and algo.imitation.episodes:  # behaviour cloning of the planner first
         run_files.write_csv(run_dir / run_files.IMITATION_CSV, imitation.pretrain(policy, cfg))
+        if iterations == 0:  # algo.total_frames=0: the cloned policy is the result
+            save_checkpoint(checkpoint_path, policy=policy.state_dict(),
+                            optimiser=optimiser.state_dict(), iteration=0, frames=0,
+                            config=as_dict(cfg), env_schedule=base_env.core.schedule(),
+                            env=base_env.describe())
+            return policy, {"iteration": -1, "frames": 0}
 
     # the actor and then the critic: each step carries its V_wc, which GAE reuses
     collector = Collector(
