@@ -71,6 +71,17 @@ def test_task_preset_takes_another_strategy():
     assert (cfg.comm.name, cfg.env.family, cfg.env.num_agents) == ("none", "benchmark_random", 32)
 
 
+@pytest.mark.parametrize("comm", ["ucmar", "none", "always"])
+def test_benchmark_preset_clones_the_planner_alone_with_sender_offsets(comm):
+    """pogema_benchmark_random trains by behaviour cloning alone (1000 episodes, 8 epochs,
+    no PPO), its messages carrying sender offsets from every agent within the radius."""
+    cfg = validate(to_dataclass(compose_cfg(["+experiment=pogema_benchmark_random",
+                                             f"comm={comm}", "run_dir=."])))
+    imitation = cfg.algo.imitation
+    assert (imitation.episodes, imitation.epochs, cfg.algo.total_frames) == (1000, 8, 0)
+    assert (cfg.comm.name, cfg.comm.relative_position, cfg.comm.selector.top_k) == (comm, 5, None)
+
+
 @pytest.mark.parametrize("comm", sorted(p.stem for p in (CONF / "comm").glob("*.yaml")))
 def test_learn_comm_is_learn_warehouse8_with_sender_offsets_for_every_strategy(comm):
     """learn_comm = learn_warehouse8 + comm.relative_position=5, and every strategy runs on

@@ -5,11 +5,20 @@
 # generator draws them (17-21 cells a side, density 0.1-0.3, padded with obstacles to
 # 21x21; ucmar.envs.maps.benchmark_ranges), 32 agents (the policy is shared by all agents,
 # so it runs at any count: evaluate at 8, 32 and 64 with env.num_agents=...).
-# ucmar is the strategy; comm=none and the others override it. bf16 autocast of the
-# encoder (the AMX path, docs/performance.md). The guidance channels (env.observation=guided,
-# DHC/DCC's, which the benchmark's learned methods use too) lift CSR at 8 agents from 0.34
-# to 0.90 (docs/results.md); env.observation=pogema gives back the paper's observation.
+# ucmar is the strategy; comm=none and the others override it. The guidance channels
+# (env.observation=guided, DHC/DCC's, which the benchmark's learned methods use too);
+# env.observation=pogema gives back the paper's observation.
 # PogemaAgent builds the channels inside plain pogema_v0 (docs/deployment.md).
+#
+# Training is behaviour cloning of prioritised planning (algo.imitation, beyond the paper;
+# docs/results.md, "Imitation of prioritised planning"): 1000 planner-solved episodes, 8
+# epochs, no PPO after it (algo.total_frames=0: PPO's per-agent reward undid the cloned
+# coordination), about 9 minutes per run on this 2-core machine. The messages carry the
+# sender's offset (comm.relative_position=5) and ucmar reads every agent within its radius
+# (comm.selector.top_k=null); both moot for comm=none. With them the cloned ucmar and
+# always-on policies meet CSR >= 0.9 at 8 agents and >= 0.5 at 32 on every seed; cloned
+# none does not. The PPO preset of before (session 8's table): algo.imitation.episodes=0
+# algo.total_frames=100000 comm.relative_position=null comm.selector.top_k=4.
 defaults:
   - override /comm: ucmar
 env:
@@ -20,8 +29,15 @@ env:
   max_steps: 128
   on_target: nothing
   collision_system: soft
+comm:
+  relative_position: 5
+  selector:
+    top_k: null
 algo:
   rollout_steps: 128
   num_envs: 8
-  total_frames: 100000  # about 20 min per run on this 2-core machine (N=32, bf16)
+  total_frames: 0
   precision: bf16
+  imitation:
+    episodes: 1000
+    epochs: 8
