@@ -105,13 +105,17 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
     divergence = DivergenceReport(run_dir, start)
     run_files.write_text(run_dir / run_files.CONFIG_YAML,
                          yaml.safe_dump(as_dict(cfg), sort_keys=False))
+
+    def checkpoint(iterations_done: int, frames: int) -> None:
+        save_checkpoint(checkpoint_path, policy=policy.state_dict(),
+                        optimiser=optimiser.state_dict(), iteration=iterations_done,
+                        frames=frames, config=as_dict(cfg),
+                        env_schedule=base_env.core.schedule(), env=base_env.describe())
+
     if state is None and algo.imitation.episodes:  # behaviour cloning of the planner first
         run_files.write_csv(run_dir / run_files.IMITATION_CSV, imitation.pretrain(policy, cfg))
         if iterations == 0:  # algo.total_frames=0: the cloned policy is the result
-            save_checkpoint(checkpoint_path, policy=policy.state_dict(),
-                            optimiser=optimiser.state_dict(), iteration=0, frames=0,
-                            config=as_dict(cfg), env_schedule=base_env.core.schedule(),
-                            env=base_env.describe())
+            checkpoint(0, 0)
             return policy, {"iteration": -1, "frames": 0}
 
     # the actor and then the critic: each step carries its V_wc, which GAE reuses
@@ -201,11 +205,7 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
                 if bad:
                     raise NonFiniteLossError(divergence.record(
                         iteration, f"non-finite parameters or optimiser state ({bad[0]})"))
-                save_checkpoint(checkpoint_path, policy=policy.state_dict(),
-                                optimiser=optimiser.state_dict(), iteration=iteration + 1,
-                                frames=frames, config=as_dict(cfg),
-                                env_schedule=base_env.core.schedule(),
-                                env=base_env.describe())
+                checkpoint(iteration + 1, frames)
             t0 = time.perf_counter()
     finally:
         logger.close()
