@@ -24,13 +24,14 @@ import heapq
 from dataclasses import dataclass
 
 import numpy as np
+from pogema.grid_config import GridConfig
 
-from ucmar.envs.maps import MapInstance, bfs_distances
+from ucmar.envs.guidance import FAR, goal_distances
+from ucmar.envs.maps import MapInstance
 
-# (dr, dc) of the actions 0 wait, 1 up, 2 down, 3 left, 4 right (POGEMA's GridConfig.MOVES)
-ACTION_STEPS = ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1))
-_OPPOSITE = (0, 2, 1, 4, 3)
-_UNREACHABLE = 10**6
+# (dr, dc) of the actions 0 wait, 1 up, 2 down, 3 left, 4 right: POGEMA's GridConfig.MOVES
+ACTION_STEPS = tuple(tuple(move) for move in GridConfig().MOVES)
+_OPPOSITE = tuple(ACTION_STEPS.index((-dr, -dc)) for dr, dc in ACTION_STEPS)
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,7 @@ def space_time_astar(free: np.ndarray, start, goal, dist: np.ndarray,
     planned agent enters the step after."""
     horizon, (h, w) = reserved.horizon, free.shape
     start, goal = (int(start[0]), int(start[1])), (int(goal[0]), int(goal[1]))
-    if dist[start] >= _UNREACHABLE or reserved.vertex[0][start]:
+    if dist[start] >= FAR or reserved.vertex[0][start]:
         return None
     if not following and horizon >= 1 and reserved.vertex[1][start]:
         return None  # a planned agent enters the start at once: it would follow this one
@@ -155,7 +156,7 @@ def plan_prioritised(instance: MapInstance, horizon: int, seed: int = 0, attempt
         raise ValueError(f"horizon={horizon!r} and attempts={attempts!r} must be >= 1")
     free = ~np.asarray(instance.obstacles, dtype=bool)
     starts, goals = np.asarray(instance.starts), np.asarray(instance.goals)
-    dist = bfs_distances(~free, goals, unreachable=_UNREACHABLE)
+    dist = goal_distances(instance.obstacles, goals)  # FAR on walls and cut-off cells
     n = len(starts)
     rng = np.random.default_rng(seed)
     first = np.argsort(-dist[np.arange(n), starts[:, 0], starts[:, 1]], kind="stable")
