@@ -38,7 +38,8 @@ DISTANCES = ("chebyshev", "manhattan", "euclidean")
 TEACHER_TARGETS = ("binary", "soft", "action_flip", "magnitude", "kl", "advantage")
 RECURRENT_CELLS = ("gru", "lstm")
 ENCODERS = ("cnn", "mlp")
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16")  # what the encoder runs in
+PRECISION_OPTIONS = ("auto", *PRECISIONS)  # algo.precision: auto chooses for the machine
 SCHEDULES = ("constant", "linear")  # ucmar.training.schedules
 # observation name -> channels C of its (C, S, S) view: the paper's 3 (obstacles, agents,
 # goal), or those plus 4 guidance channels (one per move; ucmar.envs.pogema)
@@ -196,7 +197,9 @@ class AlgoConfig:
     # quantile Huber threshold, in return units; small, so that the heads learn quantiles
     # (kappa = 1 with returns of order 1 keeps the loss quadratic: expectiles, biased mean)
     kappa: float = 0.05
-    precision: str = "fp32"  # fp32 | bf16: bf16 autocast of the observation encoder
+    # auto | fp32 | bf16: bf16 autocast of the observation encoder; auto takes bf16 only
+    # where the hardware runs it natively (ucmar.compute.resolve_precision)
+    precision: str = "auto"
     compile: bool = False  # torch.compile the observation encoder (eager on failure)
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
 
@@ -248,7 +251,7 @@ CHOICES = {
     "comm.core": (None, *RECURRENT_CELLS),
     "model.recurrent": (None, *RECURRENT_CELLS),
     "model.encoder": ENCODERS,
-    "algo.precision": PRECISIONS,
+    "algo.precision": PRECISION_OPTIONS,
     "algo.lr_schedule": SCHEDULES,
     "algo.entropy_schedule": SCHEDULES,
     "algo.compile": (False, True),

@@ -26,13 +26,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import hydra
-import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from ucmar import hydra_app
 from ucmar.checkpoint_evaluation import evaluate_checkpoint, load_for_evaluation
 from ucmar.cli import run_command
+from ucmar.compute import apply_threads
 from ucmar.config import ConfigError, EnvConfig, EvalConfig, env_label
 from ucmar.summary_table import print_summary_table
 
@@ -83,13 +83,14 @@ def main(cfg: DictConfig) -> float:
 
 
 def _with_threads(c: dict) -> dict:
-    """``c`` after applying its ``num_threads`` (null: torch's default, else >= 1)."""
+    """``c`` after applying its ``num_threads`` (null: the cores other processes leave
+    free, :func:`ucmar.compute.choose_threads`; else an integer >= 1)."""
     threads = c.get("num_threads")
-    if threads is not None:
-        if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
-            raise ConfigError(f"num_threads={threads!r} is not valid; expected null (torch's "
-                              "default) or an integer >= 1")
-        torch.set_num_threads(threads)
+    if threads is not None and (not isinstance(threads, int) or isinstance(threads, bool)
+                                or threads < 1):
+        raise ConfigError(f"num_threads={threads!r} is not valid; expected null (the free "
+                          "cores) or an integer >= 1")
+    apply_threads(threads)
     return c
 
 

@@ -53,6 +53,7 @@ TASK_PRESETS = {
 @pytest.mark.parametrize("preset", sorted(p.stem for p in (CONF / "experiment").glob("*.yaml")))
 def test_every_experiment_preset_composes(preset):
     cfg = validate(to_dataclass(compose_cfg([f"+experiment={preset}", "run_dir=."])))
+    assert cfg.algo.precision == "auto"  # no preset assumes a CPU with native bf16
     if preset in TASK_PRESETS:
         want = TASK_PRESETS[preset]
         got = dict(comm=cfg.comm.name, family=cfg.env.family, on_target=cfg.env.on_target,

@@ -17,6 +17,7 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType
 
 from ucmar import keys, run_files
+from ucmar.compute import apply_threads, resolve_precision
 from ucmar.config import ExperimentConfig, as_dict, sequence_length, to_dataclass, validate
 from ucmar.envs.factory import make_env_from_config, with_policy_transforms
 from ucmar.errors import DivergedError
@@ -70,8 +71,11 @@ def train(cfg) -> tuple[Policy, dict]:
 def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
     """:func:`train` on a config and run directory that :func:`setup` returned."""
     algo = cfg.algo
-    if cfg.num_threads:
-        torch.set_num_threads(cfg.num_threads)
+    say = print if cfg.logger.progress else None
+    apply_threads(cfg.num_threads, say=say)
+    precision = resolve_precision(algo.precision, cfg.device)
+    if say is not None:
+        say(precision.line("precision"))
     random.seed(cfg.seed), np.random.seed(cfg.seed), torch.manual_seed(cfg.seed)
 
     # --- environment, policy, loss, optimiser: all built before any work starts
@@ -79,7 +83,7 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
                                     split="train")
     policy = build_policy(cfg.comm, cfg.model, base_env.core.observation_side,
                           base_env.core.observation_channels).to(cfg.device)
-    policy.parts.encoder.set_compute(algo.precision, algo.compile)
+    policy.parts.encoder.set_compute(precision.value, algo.compile)
     env = with_policy_transforms(base_env, policy.parts.core)
     loss_fn = UcmarLoss(policy, clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
                         beta_g=algo.beta_g, beta_c=algo.beta_c, beta_e=algo.beta_e,

@@ -17,7 +17,7 @@
 # sender's offset (comm.relative_position=5) and ucmar reads every agent within its radius
 # (comm.selector.top_k=null); both moot for comm=none. With them the cloned ucmar and
 # always-on policies meet CSR >= 0.9 at 8 agents and >= 0.5 at 32 on every seed; cloned
-# none does not. The PPO preset of before (session 8's table): algo.imitation.episodes=0
+# none does not. The PPO preset of before (docs/results.md): algo.imitation.episodes=0
 # algo.total_frames=100000 comm.relative_position=null comm.selector.top_k=4.
 defaults:
   - override /comm: ucmar
@@ -37,7 +37,6 @@ algo:
   rollout_steps: 128
   num_envs: 8
   total_frames: 0
-  precision: bf16
   imitation:
     episodes: 1000
     epochs: 8
