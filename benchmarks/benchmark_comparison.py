@@ -15,7 +15,7 @@ e.g. ``none_s0_random``; the label is the strategy or a name for a variant of it
 A policy row of a results file other than the run's own strategy (the references, e.g.
 ``astar``) is reported once, from the first run that holds it.
 
-    python benchmarks/benchmark_comparison.py --runs /work/runs/benchres/*_random /work/runs/benchres/*_mazes
+    python benchmarks/benchmark_comparison.py --runs benchres/*_random benchres/*_mazes
 """
 
 from __future__ import annotations

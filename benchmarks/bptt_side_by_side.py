@@ -5,13 +5,13 @@ and ``metrics.csv``). Prints, per run: the core and ``algo.bptt_length``, the he
 success rate and episode success (mean and 95% interval over the evaluation episodes, from
 ``results.json``), the training's last-iteration SR / ES, and the iteration time (median
 over iterations after the first of ``iteration_s`` and of the update alone, ``iteration_s -
-collect_s``, from ``metrics.csv``). The runs of ``docs/results.md`` ("Memory: truncated
+collect_s``, from ``metrics.csv``). The runs of ``docs/experiment-log.md`` ("Memory: truncated
 BPTT"):
 
     for L in 1 16 64; do nice -n 19 python -m ucmar.run comm=none model.recurrent=gru seed=0 \\
         algo.total_frames=30000 algo.bptt_length=$L eval.episodes=32 eval.references=false \\
-        logger.progress=false num_threads=1 hydra.run.dir=/tmp/bptt/gru_L$L; done
-    python benchmarks/bptt_side_by_side.py /tmp/bptt/gru_L1 /tmp/bptt/gru_L16 /tmp/bptt/gru_L64
+        logger.progress=false num_threads=1 hydra.run.dir=runs/bptt/gru_L$L; done
+    python benchmarks/bptt_side_by_side.py runs/bptt/gru_L1 runs/bptt/gru_L16 runs/bptt/gru_L64
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ recall against it (:func:`ucmar.losses.teacher.message_statistics`), for the run
 teacher target and for the ones named by ``--percentiles`` (``none``: ``1[dH > eps]``; a
 percentile is taken over the informative agents of the whole rollout, not per minibatch).
 
-    python benchmarks/gate_precision.py /tmp/comm_new --envs 16 --steps 64
+    python benchmarks/gate_precision.py runs/comm_new --envs 16 --steps 64
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ name before ``_s`` is the label), and prints:
   instances): mean and 95% interval of the per-seed differences, and whether that interval
   excludes 0 (``ucmar.metrics.paired_difference``).
 
-    python benchmarks/run_comparison.py --runs /work/runs/pbr/* --baseline none
+    python benchmarks/run_comparison.py --runs runs/pbr/* --baseline none
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 # it), and held-out evaluation and the exported policies threshold g_hat at 0.4 instead of
 # the 0.5 training uses (comm.tau_exec), a threshold chosen on validation maps (the eval
 # split at seed 1) as the best episode success at a gate rate <= 0.6 (docs/results.md,
-# learn_comm session 7). Otherwise the ucmar preset.
+# learn_comm; the choice: docs/experiment-log.md, 2026-12-14). Otherwise the ucmar preset.
 name: ucmar_kl
 teacher: {target: kl}
 tau_exec: 0.4
