@@ -23,6 +23,7 @@ from pathlib import Path
 import torch
 
 from ucmar.checkpoint_evaluation import load_for_evaluation
+from ucmar.compute import resolve_precision
 from ucmar.evaluation import evaluate_policy
 from ucmar.metrics import mean_and_interval
 from ucmar.modules.gates import StudentGate
@@ -39,7 +40,7 @@ def sweep(run: Path, thresholds: list[float], episodes: int,
     if not isinstance(gate, StudentGate):
         raise SystemExit(f"{run}: the gate is {type(gate).__name__}, not a student gate "
                          "(comm.gate=student): it has no threshold to move")
-    policy.parts.encoder.set_compute(trained.algo.precision)  # as the run's own evaluation
+    policy.parts.encoder.set_compute(resolve_precision(trained.algo.precision).value)  # as the run's own evaluation
     extra = {"core": policy.parts.core} if policy.parts.core is not None else {}
     seed = trained.eval.seed if seed is None else seed
     kwargs = dict(episodes=episodes, num_envs=trained.eval.num_envs, seed=seed,

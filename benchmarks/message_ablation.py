@@ -32,6 +32,7 @@ import torch
 
 from ucmar import keys
 from ucmar.checkpoint_evaluation import load_for_evaluation
+from ucmar.compute import resolve_precision
 from ucmar.evaluation import evaluate_policy
 from ucmar.metrics import paired_difference
 from ucmar.training.checkpoint import CHECKPOINT_NAME
@@ -70,7 +71,7 @@ def ablate(run: Path, episodes: int, num_envs: int | None = None, t: float = 1.0
     actions of its ``results.json``)."""
     _, trained, env_cfg, policy = load_for_evaluation(run / CHECKPOINT_NAME, episodes=episodes)
     num_envs = trained.eval.num_envs if num_envs is None else num_envs
-    policy.parts.encoder.set_compute(trained.algo.precision)  # as the run's own evaluation
+    policy.parts.encoder.set_compute(resolve_precision(trained.algo.precision).value)  # as the run's own evaluation
     extra = {"core": policy.parts.core} if policy.parts.core is not None else {}
     kwargs = dict(episodes=episodes, num_envs=num_envs, seed=trained.eval.seed,
                   hard_gate=policy.parts.gate, head=policy.parts.head, temperature=t, **extra)

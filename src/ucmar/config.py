@@ -73,7 +73,7 @@ class RewardConfig:
     neighbour_weight: float = 0.0  # r_i + w * mean_{j in view of i, j != i} r_j; 0 = off
     # discount of the shaping potential, gamma Phi(s') - Phi(s): 1.0 = the undiscounted
     # potential, the plain progress d(t-1) - d(t) (default: it learned better, see
-    # docs/results.md); null = algo.gamma (filled in by to_dataclass)
+    # docs/experiment-log.md); null = algo.gamma (filled in by to_dataclass)
     gamma: float | None = 1.0
 
 
@@ -168,6 +168,9 @@ class ImitationConfig:
     lr: float = 1e-3
     attempts: int = 10  # priority orders the planner tries per instance
     critic: bool = True  # also fit the critic to the demonstrations' discounted returns
+    # the folder of the on-disk demonstration cache, shared by runs (keyed by everything
+    # that determines the demonstrations); null: plan them in every run, keep nothing
+    cache: str | None = "~/.cache/ucmar/demonstrations"
 
 
 @dataclass
@@ -471,7 +474,7 @@ def check_seeds_threads_and_finite(cfg: ExperimentConfig) -> None:
             raise ConfigError(f"{path}={_get(cfg, path)!r} is not valid; expected an integer >= 0")
     if cfg.num_threads is not None and (not is_int(cfg.num_threads) or cfg.num_threads < 1):
         raise ConfigError(f"num_threads={cfg.num_threads!r} is not valid; expected null "
-                          "(torch's default) or an integer >= 1")
+                          "(the free cores) or an integer >= 1")
     for path, value in _leaves(asdict(cfg)):
         if isinstance(value, float) and not math.isfinite(value):
             raise ConfigError(f"{path}={value!r} is not valid; expected a finite number")

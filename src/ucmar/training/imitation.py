@@ -16,14 +16,28 @@ SCRIMP do with their planners, the policy first imitates them; PPO then trains f
 
 The demonstrations hold whole env steps ``(M, N)``: the communication strategies read the
 other agents of the same step (positions, encodings), as they do in PPO.
+
+A run survives a kill: :class:`DemonstrationCache` keeps the demonstrations on disk, keyed
+by everything that determines them (:func:`demonstration_key`), so a resumed run, or any
+run with the same settings, plans nothing again; :func:`clone` hands each finished epoch to
+a callback, with which the training loop checkpoints the cloning (a resumed run loses at
+most the epoch it was in, and ends with the numbers of an uninterrupted one).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
+import secrets
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+
 import numpy as np
 import torch
 import torch.nn.functional as F
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 
 from ucmar import keys
 from ucmar.config import EnvConfig, ExperimentConfig, ImitationConfig
@@ -32,8 +46,13 @@ from ucmar.envs.prioritised_planning import plan_prioritised
 from ucmar.losses.quantile import quantile_huber_elementwise
 from ucmar.masking import masked_mean
 from ucmar.modules.policy import Policy
+from ucmar.progress import PhaseProgress, Sink
+from ucmar.training.checkpoint import rng_state, set_rng_state
 
 DEMONSTRATION_STREAM = 0x494D  # mixed into the run seed: the demonstrations' own instances
+# bumped whenever the code that makes demonstrations changes what it makes: cached
+# demonstrations of another version are stale
+DATA_VERSION = 1
 _KEPT = (keys.OBSERVATION, keys.POSITION, keys.GOAL, keys.ACTIVE)
 
 
@@ -46,7 +65,8 @@ def demonstration_seed(seed: int) -> int:
 
 @torch.no_grad()
 def collect_demonstrations(env_cfg: EnvConfig, episodes: int, *, seed: int, gamma: float,
-                           attempts: int = 10, num_envs: int = 8) -> tuple[TensorDict, dict]:
+                           attempts: int = 10, num_envs: int = 8,
+                           progress: PhaseProgress | None = None) -> tuple[TensorDict, dict]:
     """``episodes`` planner-solved episodes as one TensorDict of env steps ``(M, N)``.
 
     Entries: the env's ``observation`` (uint8, the channels are 0/1), ``position``, ``goal``,
@@ -55,20 +75,25 @@ def collect_demonstrations(env_cfg: EnvConfig, episodes: int, *, seed: int, gamm
     (:data:`~ucmar.keys.VALUE_TARGET`, ``(M, N, 1)``). An episode ends when every agent
     stands on its goal (``on_target="nothing"``) or has left the map (``"finish"``).
     Returns the demonstrations and a summary (instances tried and solved, steps kept).
+    ``progress`` (a ``demonstrations`` bar over ``episodes``) advances by the episodes kept
+    after each batch of ``num_envs`` instances, with the share the planner solved.
     """
     env = make_env_from_config(env_cfg, num_envs=num_envs, seed=demonstration_seed(seed),
                                split="train")
     following = env_cfg.collision_system == "soft"  # see plan_prioritised
     horizon = env_cfg.max_steps
-    chunks, tried, kept = [], 0, 0
+    chunks, tried, kept, solved_total = [], 0, 0, 0
     while kept < episodes:
         td = env.reset()
         plans = [plan_prioritised(env.instance(b), horizon, seed=tried + b, attempts=attempts,
                                   following=following) for b in range(num_envs)]
         tried += num_envs
         solved = np.array([p.all_solved for p in plans])
+        solved_total += int(solved.sum())
         solved &= np.cumsum(solved) <= episodes - kept  # no more than asked for
         kept += int(solved.sum())
+        if progress is not None:
+            progress.update(int(solved.sum()), solved=solved_total / tried, tried=tried)
         if not solved.any():
             continue
         actions = torch.from_numpy(np.stack([p.actions() for p in plans]))  # (B, N, T)
@@ -104,59 +129,233 @@ def collect_demonstrations(env_cfg: EnvConfig, episodes: int, *, seed: int, gamm
     return demos, summary
 
 
+class CloningState:
+    """Where a cloning stands, as a checkpoint holds it: the epochs done, their
+    ``imitation.csv`` rows and the cloning optimiser's state (None before the first)."""
+
+    def __init__(self, epochs_done: int = 0, rows: list[dict] | None = None,
+                 optimiser: dict | None = None, done: bool = False) -> None:
+        self.epochs_done, self.rows, self.optimiser = epochs_done, list(rows or []), optimiser
+        self.done = done
+
+    def as_dict(self) -> dict:
+        return {"epochs_done": self.epochs_done, "rows": self.rows,
+                "optimiser": self.optimiser, "done": self.done}
+
+    @classmethod
+    def from_checkpoint(cls, state: dict | None) -> CloningState:
+        """The cloning of a loaded checkpoint: none yet for a fresh run (``state=None``);
+        finished for a checkpoint without an ``imitation`` entry (a PPO checkpoint, or one
+        written before cloning was checkpointed), whose run never repeats its cloning."""
+        if state is None:
+            return cls()
+        entry = state.get("imitation")
+        return cls(done=True) if entry is None else cls(**entry)
+
+
+EpochCallback = Callable[[CloningState], None]
+
+
 def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: float,
-          beta_v: float, max_grad_norm: float) -> list[dict]:
+          beta_v: float, max_grad_norm: float, start: CloningState | None = None,
+          on_epoch: EpochCallback | None = None, progress: bool = False,
+          sink: Sink | None = None) -> list[dict]:
     """Fit ``policy`` to ``demos`` (:func:`collect_demonstrations`) for ``cfg.epochs`` passes
     of shuffled minibatches of ``cfg.minibatch`` env steps, with its own Adam (``cfg.lr``).
 
     Loss per minibatch: the mean over active agents of ``-log pi(a_expert | o)`` plus, with
     ``cfg.critic``, ``beta_v`` times the quantile Huber loss of the critic's quantiles
     against the returns. Returns one row per epoch: the mean losses and the accuracy (the
-    share of active agent-steps whose most likely action is the planner's)."""
+    share of active agent-steps whose most likely action is the planner's).
+
+    ``start`` continues a cloning that a checkpoint holds (its epochs are not repeated and
+    the critic's return statistics are not observed again); ``on_epoch`` receives the
+    :class:`CloningState` after each epoch. The minibatch order is drawn from torch's
+    global generator, which a checkpoint carries. ``progress`` shows a ``cloning`` bar
+    over the minibatches; ``sink`` receives each epoch's row.
+    """
+    start = start or CloningState()
     params = list(policy.parameters())
     optimiser = torch.optim.Adam(params, lr=cfg.lr)
+    if start.optimiser is not None:
+        optimiser.load_state_dict(start.optimiser)
     critic = policy.critic
-    if cfg.critic:
+    if cfg.critic and start.epochs_done == 0:
         critic.observe_returns(demos.get(keys.VALUE_TARGET), demos.get(keys.ACTIVE))
     normalise = getattr(critic, "normalise_returns", lambda x: x)
-    rows = []
-    for epoch in range(cfg.epochs):
-        sums = {"loss_bc": 0.0, "accuracy": 0.0, "loss_critic": 0.0}
-        batches = torch.randperm(demos.shape[0]).split(cfg.minibatch)
-        for index in batches:
-            mb = demos[index]
-            mb.set(keys.OBSERVATION, mb.get(keys.OBSERVATION).float())
-            policy.parts.head(policy.parts.trunk(mb))
-            active = mb.get(keys.ACTIVE)
-            logits, expert = mb.get(keys.LOGITS).float(), mb.get(keys.EXPERT_ACTION)
-            loss_bc = F.cross_entropy(logits[active], expert[active])
-            loss = loss_bc
-            if cfg.critic:
-                critic(mb)
-                per_step = quantile_huber_elementwise(
-                    normalise(mb.get(keys.QUANTILES)), normalise(mb.get(keys.VALUE_TARGET)),
-                    kappa=kappa)
-                loss_critic = masked_mean(per_step, active)
-                loss = loss + beta_v * loss_critic
-                sums["loss_critic"] += float(loss_critic.detach())
-            optimiser.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
-            optimiser.step()
-            sums["loss_bc"] += float(loss_bc.detach())
-            sums["accuracy"] += float((logits.argmax(-1) == expert)[active].float().mean())
-        rows.append({"epoch": epoch, **{k: v / len(batches) for k, v in sums.items()}})
+    rows = list(start.rows)
+    per_epoch = -(-demos.shape[0] // cfg.minibatch)
+    bar = PhaseProgress("cloning", cfg.epochs * per_epoch, unit="minibatch", enabled=progress,
+                        initial=start.epochs_done * per_epoch, sink=sink)
+    with bar:
+        for epoch in range(start.epochs_done, cfg.epochs):
+            sums = {"loss_bc": 0.0, "accuracy": 0.0, "loss_critic": 0.0}
+            batches = torch.randperm(demos.shape[0]).split(cfg.minibatch)
+            for b, index in enumerate(batches):
+                mb = demos[index]
+                mb.set(keys.OBSERVATION, mb.get(keys.OBSERVATION).float())
+                policy.parts.head(policy.parts.trunk(mb))
+                active = mb.get(keys.ACTIVE)
+                logits, expert = mb.get(keys.LOGITS).float(), mb.get(keys.EXPERT_ACTION)
+                loss_bc = F.cross_entropy(logits[active], expert[active])
+                loss = loss_bc
+                if cfg.critic:
+                    critic(mb)
+                    per_step = quantile_huber_elementwise(
+                        normalise(mb.get(keys.QUANTILES)), normalise(mb.get(keys.VALUE_TARGET)),
+                        kappa=kappa)
+                    loss_critic = masked_mean(per_step, active)
+                    loss = loss + beta_v * loss_critic
+                    sums["loss_critic"] += float(loss_critic.detach())
+                optimiser.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
+                optimiser.step()
+                sums["loss_bc"] += float(loss_bc.detach())
+                sums["accuracy"] += float((logits.argmax(-1) == expert)[active].float().mean())
+                bar.update(1, report=False, epoch=f"{epoch + 1}/{cfg.epochs}",
+                           loss=sums["loss_bc"] / (b + 1), acc=sums["accuracy"] / (b + 1))
+            row = {"epoch": epoch, **{k: v / len(batches) for k, v in sums.items()}}
+            rows.append(row)
+            if sink is not None:
+                sink("cloning", row)
+            if on_epoch is not None:
+                on_epoch(CloningState(epoch + 1, rows, optimiser.state_dict(),
+                                      done=epoch + 1 == cfg.epochs))
     return rows
 
 
-def pretrain(policy: Policy, cfg: ExperimentConfig) -> list[dict]:
-    """:func:`collect_demonstrations` then :func:`clone` with ``cfg.algo.imitation``: what
-    the training loop runs before its first PPO iteration. Returns the rows of
-    ``imitation.csv`` (one per epoch, each with the demonstrations' summary)."""
-    algo, icfg = cfg.algo, cfg.algo.imitation
-    demos, summary = collect_demonstrations(cfg.env, icfg.episodes, seed=cfg.seed,
-                                            gamma=algo.gamma, attempts=icfg.attempts,
-                                            num_envs=algo.num_envs)
-    rows = clone(policy, demos, icfg, kappa=algo.kappa, beta_v=algo.beta_v,
-                 max_grad_norm=algo.max_grad_norm)
+def demonstration_key(cfg: ExperimentConfig) -> dict:
+    """Everything that determines the demonstrations of ``cfg``: the env, the planner's
+    settings, the counts and seeds, the discount of the returns and :data:`DATA_VERSION`."""
+    icfg = cfg.algo.imitation
+    return {"version": DATA_VERSION, "expert": getattr(icfg, "expert", "prioritised"),
+            "env": asdict(cfg.env), "episodes": icfg.episodes, "attempts": icfg.attempts,
+            "seed": demonstration_seed(cfg.seed), "num_envs": cfg.algo.num_envs,
+            "gamma": cfg.algo.gamma}
+
+
+class DemonstrationCache:
+    """Demonstrations on disk under ``root``, one file per :func:`demonstration_key`.
+
+    A file holds the key, the summary, the tensors and a SHA-256 digest of the tensors'
+    bytes; it is written to a temporary file and renamed, so a kill leaves either the old
+    state or the whole new file. :meth:`load` returns ``None`` (and says why in one line)
+    for a file that is unreadable or whose digest does not match (corrupt), or whose key is
+    not the one asked for (stale): the caller plans again and overwrites it.
+    """
+
+    def __init__(self, root: str | Path, say: Callable[[str], None] | None = print) -> None:
+        self.root = Path(root).expanduser()
+        self.say = say
+
+    def path(self, key: dict) -> Path:
+        text = json.dumps(key, sort_keys=True, default=str)
+        return self.root / f"demonstrations-{hashlib.sha256(text.encode()).hexdigest()[:20]}.pt"
+
+    def load(self, key: dict) -> tuple[TensorDict, dict] | None:
+        path = self.path(key)
+        if not path.is_file():
+            return None
+        try:
+            payload = torch.load(path, map_location="cpu", weights_only=True)
+            tensors, stored_key = payload["tensors"], payload["key"]
+            digest_ok = payload["digest"] == _digest(tensors)
+        except Exception as exc:  # noqa: BLE001 - truncated, not a torch file, wrong layout
+            return self._refuse(path, f"corrupt ({type(exc).__name__})")
+        if not digest_ok:
+            return self._refuse(path, "corrupt (its digest does not match its data)")
+        if stored_key != json.loads(json.dumps(key, default=str)):
+            return self._refuse(path, "stale (made with other settings or code version "
+                                      f"{stored_key.get('version')!r})")
+        demos = TensorDict({}, batch_size=[payload["steps"]])
+        for name, shape in sorted(payload["groups"].items(), key=lambda kv: kv[0].count("/")):
+            demos.set(_key(name), TensorDict({}, batch_size=shape))
+        for name, t in tensors.items():
+            demos.set(_key(name), t)
+        if self.say is not None:
+            self.say(f"demonstrations: {payload['summary']['solved_kept']} episodes from "
+                     f"the cache ({path})")
+        return demos, payload["summary"]
+
+    def save(self, key: dict, demos: TensorDict, summary: dict) -> Path:
+        path = self.path(key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tensors = {"/".join(k if isinstance(k, tuple) else (k,)): v.contiguous()
+                   for k, v in demos.items(include_nested=True, leaves_only=True)}
+        groups = {"/".join(k if isinstance(k, tuple) else (k,)): list(v.batch_size)
+                  for k, v in demos.items(include_nested=True) if isinstance(v, TensorDictBase)}
+        payload = {"key": json.loads(json.dumps(key, default=str)), "summary": summary,
+                   "steps": demos.shape[0], "groups": groups, "tensors": tensors,
+                   "digest": _digest(tensors)}
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        try:
+            torch.save(payload, tmp)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+        return path
+
+    def _refuse(self, path: Path, why: str) -> None:
+        if self.say is not None:
+            self.say(f"demonstration cache {path} is {why}: planning the demonstrations again")
+        return None
+
+
+def _key(name: str):
+    parts = tuple(name.split("/"))
+    return parts if len(parts) > 1 else parts[0]
+
+
+def _digest(tensors: dict[str, torch.Tensor]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        t = tensors[name].contiguous()
+        h.update(f"{name}:{t.dtype}:{tuple(t.shape)};".encode())
+        h.update(t.view(torch.uint8).numpy().data if t.numel() else b"")
+    return h.hexdigest()
+
+
+def demonstrations(cfg: ExperimentConfig, *, sink: Sink | None = None) -> tuple[TensorDict, dict]:
+    """The demonstrations of ``cfg``: from the cache (``algo.imitation.cache``) where it
+    holds them, else planned (with a ``demonstrations`` bar) and cached. The global RNGs
+    are left as they were, so what follows draws the same numbers either way."""
+    icfg = cfg.algo.imitation
+    cache = DemonstrationCache(icfg.cache) if icfg.cache else None
+    key = demonstration_key(cfg)
+    found = cache.load(key) if cache is not None else None
+    if found is not None:
+        return found
+    saved = rng_state()
+    try:
+        with PhaseProgress("demonstrations", icfg.episodes, unit="episode", sink=sink,
+                           enabled=cfg.logger.progress) as bar:
+            demos, summary = collect_demonstrations(
+                cfg.env, icfg.episodes, seed=cfg.seed, gamma=cfg.algo.gamma,
+                attempts=icfg.attempts, num_envs=cfg.algo.num_envs, progress=bar)
+    finally:
+        set_rng_state(saved)
+    if cache is not None:
+        cache.save(key, demos, summary)
+    return demos, summary
+
+
+def pretrain(policy: Policy, cfg: ExperimentConfig, *, start: CloningState | None = None,
+             on_epoch: EpochCallback | None = None,
+             sink: Sink | None = None) -> list[dict]:
+    """:func:`demonstrations` then :func:`clone` with ``cfg.algo.imitation``: what the
+    training loop runs before its first PPO iteration (``start``/``on_epoch``: see
+    :func:`clone`). Returns the rows of ``imitation.csv`` (one per epoch, each with the
+    demonstrations' summary)."""
+    algo = cfg.algo
+    demos, summary = demonstrations(cfg, sink=sink)
+
+    def with_summary(state: CloningState) -> None:  # the rows as imitation.csv holds them
+        if on_epoch is not None:
+            on_epoch(CloningState(state.epochs_done, [{**summary, **r} for r in state.rows],
+                                  state.optimiser, state.done))
+
+    rows = clone(policy, demos, algo.imitation, kappa=algo.kappa, beta_v=algo.beta_v,
+                 max_grad_norm=algo.max_grad_norm, start=start, on_epoch=with_summary,
+                 progress=cfg.logger.progress, sink=sink)
     return [{**summary, **row} for row in rows]

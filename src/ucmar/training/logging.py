@@ -1,5 +1,7 @@
 """Run logging: a CSV of every iteration (always), plus wandb (offline by default) or
-TensorBoard, and a progress bar with ETA."""
+TensorBoard, and the ``training`` progress bar with ETA (:mod:`ucmar.progress`); the
+numbers of the other phases (demonstrations, cloning) reach the backend through
+:meth:`RunLogger.log_phase`."""
 
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ import os
 from pathlib import Path
 
 from ucmar.config import LOGGER_BACKENDS, ConfigError, LoggerConfig
+from ucmar.progress import PhaseProgress
 from ucmar.run_files import METRICS_CSV, is_finite, write_csv
 
 
@@ -27,7 +30,9 @@ class RunLogger:
     """Writes ``metrics.csv`` in ``run_dir`` and mirrors rows to the chosen backend.
 
     On resume, rows from ``start_iteration`` on (written after the last checkpoint by the
-    run that was killed) are dropped, so the CSV matches an uninterrupted run.
+    run that was killed) are dropped, so the CSV matches an uninterrupted run. The
+    ``training`` bar starts at :meth:`begin_training` (after any cloning), so that its ETA
+    measures training alone.
     """
 
     def __init__(self, cfg: LoggerConfig, run_dir: str | Path, config: dict,
@@ -53,11 +58,27 @@ class RunLogger:
 
             self._tb = SummaryWriter(log_dir=str(Path(run_dir) / "tensorboard"))
         self._bar = None
-        if cfg.progress:
-            from tqdm import tqdm
+        self._frames = (total_frames, start_frames)
+        self._phase_steps: dict[str, int] = {}
 
-            self._bar = tqdm(total=total_frames, initial=start_frames, unit="frames",
-                             dynamic_ncols=True, leave=True)
+    def begin_training(self) -> None:
+        """Start the ``training`` bar (frames, with reward, SR and gate rate)."""
+        total, initial = self._frames
+        self._bar = PhaseProgress("training", total, unit="frames", initial=initial,
+                                  enabled=self.cfg.progress)
+
+    def log_phase(self, phase: str, numbers: dict) -> None:
+        """Mirror one update of a phase (``demonstrations``, ``cloning``) to the backend,
+        under ``phase/<name>`` and the phase's own step counter (``phase/step``)."""
+        step = self._phase_steps.get(phase, 0)
+        self._phase_steps[phase] = step + 1
+        finite = {f"{phase}/{k}": v for k, v in numbers.items() if is_finite(v)}
+        if self._wandb is not None:
+            self._wandb.define_metric(f"{phase}/*", step_metric=f"{phase}/step")
+            self._wandb.log({**finite, f"{phase}/step": step})
+        if self._tb is not None:
+            for k, v in finite.items():
+                self._tb.add_scalar(k, v, step)
 
     def log(self, row: dict) -> None:
         self.rows.append(row)
@@ -70,12 +91,9 @@ class RunLogger:
                 if is_finite(v):
                     self._tb.add_scalar(k, v, step)
         if self._bar is not None:
-            self._bar.n = step
-            self._bar.set_postfix(reward=f"{row.get('reward', float('nan')):.3f}",
-                                  SR=f"{row.get('success_rate', float('nan')):.2f}",
-                                  gate=f"{row.get('gate_rate', float('nan')):.2f}",
-                                  refresh=False)
-            self._bar.refresh()
+            self._bar.set(step, reward=f"{row.get('reward', float('nan')):.3f}",
+                          SR=f"{row.get('success_rate', float('nan')):.2f}",
+                          gate=f"{row.get('gate_rate', float('nan')):.2f}")
 
     def _write_csv(self) -> None:
         write_csv(self.path, self.rows)  # atomic: a failed write keeps the previous file

@@ -37,6 +37,7 @@ from ucmar.training.checkpoint import (
     check_compatible,
     load_checkpoint,
     non_finite_entries,
+    rng_state,
     save_checkpoint,
     set_rng_state,
 )
@@ -103,41 +104,59 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
         policy.load_state_dict(state["policy"])
         optimiser.load_state_dict(state["optimiser"])
         start = state["iteration"]
-        if start >= iterations:  # the run had finished: nothing left to do
-            return policy, {"iteration": start - 1, "frames": state["frames"]}
+    cloning = imitation.CloningState.from_checkpoint(state)
+    if start >= iterations and (cloning.done or not algo.imitation.episodes):
+        return policy, {"iteration": start - 1, "frames": state["frames"]}  # had finished
     run_files.remove_stale_temporaries(run_dir)
     divergence = DivergenceReport(run_dir, start)
     run_files.write_text(run_dir / run_files.CONFIG_YAML,
                          yaml.safe_dump(as_dict(cfg), sort_keys=False))
 
-    def checkpoint(iterations_done: int, frames: int) -> None:
+    def checkpoint(iterations_done: int, frames: int, cloned: imitation.CloningState) -> None:
         save_checkpoint(checkpoint_path, policy=policy.state_dict(),
                         optimiser=optimiser.state_dict(), iteration=iterations_done,
-                        frames=frames, config=as_dict(cfg),
+                        frames=frames, config=as_dict(cfg), imitation=cloned.as_dict(),
                         env_schedule=base_env.core.schedule(), env=base_env.describe())
 
-    if state is None and algo.imitation.episodes:  # behaviour cloning of the planner first
-        run_files.write_csv(run_dir / run_files.IMITATION_CSV, imitation.pretrain(policy, cfg))
-        if iterations == 0:  # algo.total_frames=0: the cloned policy is the result
-            checkpoint(0, 0)
-            return policy, {"iteration": -1, "frames": 0}
-
-    # the actor and then the critic: each step carries its V_wc, which GAE reuses
-    collector = Collector(
-        env, policy.collection_policy(), frames_per_batch=frames_per_batch,
-        total_frames=(iterations - start) * frames_per_batch, reset_at_each_iter=True,
-        exploration_type=ExplorationType.RANDOM, device=cfg.device,
-        auto_register_policy_transforms=False,
-    )
-    if state is not None:  # after the collector's own reset, so that nothing is consumed
-        base_env.core.restore_schedule(state["env_schedule"])
-        set_rng_state(state["rng"])
     logger = RunLogger(cfg.logger, run_dir, as_dict(cfg), start_iteration=start,
                        total_frames=iterations * frames_per_batch,
                        start_frames=start * frames_per_batch)
-
-    row, t0 = {}, time.perf_counter()
+    collector = None
+    row = {}
     try:
+        if algo.imitation.episodes and not cloning.done:  # behaviour cloning of the planner
+            if state is not None:  # a cloning cut by a kill: on from its last epoch
+                set_rng_state(state["rng"])
+
+            def cloned_epoch(cloned: imitation.CloningState) -> None:  # each epoch survives
+                run_files.write_csv(run_dir / run_files.IMITATION_CSV, cloned.rows)
+                checkpoint(0, 0, cloned)
+
+            imitation.pretrain(policy, cfg, start=cloning, on_epoch=cloned_epoch,
+                               sink=logger.log_phase)
+            state = None  # the RNGs are now those of the uninterrupted run: nothing to restore
+            if iterations == 0:  # algo.total_frames=0: the cloned policy is the result
+                return policy, {"iteration": -1, "frames": 0}
+        finished_cloning = imitation.CloningState(done=True)
+        # the RNGs PPO starts from: a checkpoint's, or after cloning the ones it left (so
+        # that a run resumed from the cloning's last checkpoint goes on identically)
+        resume_rng = state["rng"] if state is not None else (
+            rng_state() if algo.imitation.episodes else None)
+
+        # the actor and then the critic: each step carries its V_wc, which GAE reuses
+        collector = Collector(
+            env, policy.collection_policy(), frames_per_batch=frames_per_batch,
+            total_frames=(iterations - start) * frames_per_batch, reset_at_each_iter=True,
+            exploration_type=ExplorationType.RANDOM, device=cfg.device,
+            auto_register_policy_transforms=False,
+        )
+        if state is not None:
+            base_env.core.restore_schedule(state["env_schedule"])
+        if resume_rng is not None:  # after the collector's own reset: nothing is consumed
+            set_rng_state(resume_rng)
+        logger.begin_training()
+
+        t0 = time.perf_counter()
         for iteration, batch in enumerate(collector, start=start):
             t_collect = time.perf_counter() - t0
             # --- returns: communication penalty (Eq. 12), then per-agent GAE on V_wc (the
@@ -209,11 +228,12 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
                 if bad:
                     raise NonFiniteLossError(divergence.record(
                         iteration, f"non-finite parameters or optimiser state ({bad[0]})"))
-                checkpoint(iteration + 1, frames)
+                checkpoint(iteration + 1, frames, finished_cloning)
             t0 = time.perf_counter()
     finally:
         logger.close()
-        collector.shutdown()
+        if collector is not None:
+            collector.shutdown()
     return policy, row
 
 
