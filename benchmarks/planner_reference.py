@@ -1,12 +1,21 @@
-"""Prioritised planning (the planner ``algo.imitation`` clones) on a POGEMA-benchmark file.
+"""The centralised planners (``algo.imitation.expert``) on POGEMA-benchmark files.
 
-Plans every instance of the file centrally (``ucmar.envs.prioritised_planning``, the
-file's horizon; no following moves unless its collision system is ``soft``), plays the
-plans' actions in ucmar's env under the file's protocol, and prints POGEMA's ISR and CSR
-per agent count (mean over the file's instances): what the demonstrations' planner reaches
-with the whole map and every agent known, against the policies' local views.
+Plans every instance of each file centrally with each expert (``ucmar.envs.experts``:
+prioritised planning, LaCAM with PIBT, PIBT alone; the file's horizon; prioritised
+planning without following moves unless the file's collision system is ``soft``, LaCAM and
+PIBT under ``soft`` only), plays the plans' actions unchanged in ucmar's env under the
+file's protocol, and prints POGEMA's CSR, ISR, SoC and makespan (mean over the file's
+instances) and the planning seconds per instance, per expert and agent count: what the
+demonstrations' planner reaches with the whole map and every agent known, against the
+policies' local views. A plan the env does not carry out move for move is counted
+(``refused``: agent-steps where the env's position differs from the plan's).
 
-    python benchmarks/planner_reference.py /work/runs/bench/random/experiment.yaml
+    python -m ucmar.integrations.benchmark_files --out bench/random --maps 32 \\
+        --agents 8 16 24 32 48 64
+    python -m ucmar.integrations.benchmark_files --out bench/mazes --maps 32 \\
+        --family benchmark_mazes --agents 8 16 24 32 48 64
+    python benchmarks/planner_reference.py bench/random/experiment.yaml \\
+        bench/mazes/experiment.yaml
 """
 
 from __future__ import annotations
@@ -16,48 +25,64 @@ import time
 
 import numpy as np
 
+from ucmar.config import EXPERTS
+from ucmar.envs.experts import plan_expert
 from ucmar.envs.pogema import PogemaBatch
-from ucmar.envs.prioritised_planning import plan_prioritised
 from ucmar.integrations.benchmark import benchmark_instances, load_benchmark
 from ucmar.metrics import pogema_metrics
 
+METRICS = ("CSR", "ISR", "SoC", "makespan", "seconds", "refused")
 
-def play(item, spec) -> dict:
-    """POGEMA's metrics of the planned actions of one instance, played in the env."""
+
+def play(item, spec, expert: str, attempts: int) -> dict:
+    """POGEMA's metrics of ``expert``'s plan of one instance, played in the env."""
     inst = item.instance
     env = PogemaBatch("file", item.num_agents, max_steps=spec.max_episode_steps,
                       on_target=spec.on_target, collision_system=spec.collision_system,
                       split="eval", map_str=inst.to_map_string())
     env.fix_instances([inst])
     env.reset()
-    plan = plan_prioritised(inst, spec.max_episode_steps, seed=item.seed,
-                            following=spec.collision_system == "soft")
-    on_goal = []
-    for action in plan.actions().T:
+    start = time.perf_counter()
+    plan = plan_expert(expert, inst, spec.max_episode_steps, seed=item.seed, attempts=attempts,
+                       following=spec.collision_system == "soft")
+    seconds = time.perf_counter() - start
+    on_goal, refused = [], 0
+    for t, action in enumerate(plan.actions().T):
         out = env.step(action[None])
+        refused += int((out["position"][0] != plan.paths[:, t + 1]).any(-1).sum())
         on_goal.append((out["position"][0] == out["goal"][0]).all(-1))
         if out["terminated"][0] or out["truncated"][0]:
             break
     return {**pogema_metrics(np.array(on_goal), out["arrived"][0], spec.on_target),
-            "planned": float(plan.solved.mean())}
+            "seconds": seconds, "refused": refused}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("benchmark", help="a POGEMA-benchmark experiment YAML")
+    parser.add_argument("benchmarks", nargs="+", help="POGEMA-benchmark experiment YAMLs")
+    parser.add_argument("--experts", nargs="+", default=list(EXPERTS), choices=EXPERTS)
+    parser.add_argument("--agents", nargs="+", type=int, default=None,
+                        help="agent counts of the files' grids to run (default: all)")
+    parser.add_argument("--maps", type=int, default=None, help="the first MAPS maps only")
+    parser.add_argument("--attempts", type=int, default=10,
+                        help="orders / searches / rollouts per instance (algo.imitation.attempts)")
     args = parser.parse_args()
-    spec = load_benchmark(args.benchmark)
-    rows: dict[int, list[dict]] = {}
     start = time.perf_counter()
-    for item in benchmark_instances(spec):
-        rows.setdefault(item.num_agents, []).append(play(item, spec))
-    print(f"prioritised planning on {args.benchmark} ({spec.on_target}, "
-          f"{spec.collision_system}, {spec.max_episode_steps} steps)")
-    for n, results in sorted(rows.items()):
-        mean = {k: float(np.mean([r[k] for r in results])) for k in ("ISR", "CSR", "planned")}
-        print(f"N={n:3d}  instances={len(results)}  ISR={mean['ISR']:.3f}  "
-              f"CSR={mean['CSR']:.3f}  agents planned={mean['planned']:.3f}")
-    print(f"{time.perf_counter() - start:.0f} s")
+    print(f"{'file':28s} {'expert':11s} {'N':>3s} {'maps':>4s} "
+          + " ".join(f"{m:>8s}" for m in METRICS))
+    for path in args.benchmarks:
+        spec = load_benchmark(path, agents=args.agents, maps=args.maps)
+        items = benchmark_instances(spec)
+        for n in spec.num_agents:
+            for expert in args.experts:
+                rows = [play(item, spec, expert, args.attempts)
+                        for item in items if item.num_agents == n]
+                mean = {k: float(np.mean([r[k] for r in rows])) for k in METRICS}
+                print(f"{path[-28:]:28s} {expert:11s} {n:3d} {len(rows):4d} "
+                      + " ".join(f"{mean[k]:8.3f}" if k in ("CSR", "ISR", "seconds")
+                                 else f"{mean[k]:8.1f}" for k in METRICS), flush=True)
+    print(f"protocol: on_target={spec.on_target}, {spec.collision_system}, "
+          f"{spec.max_episode_steps} steps; {time.perf_counter() - start:.0f} s in all")
 
 
 if __name__ == "__main__":
