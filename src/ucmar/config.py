@@ -36,11 +36,15 @@ GATE_MODES = ("straight_through", "soft", "sampled")
 MESSAGE_INITS = ("orthogonal", "default")
 DISTANCES = ("chebyshev", "manhattan", "euclidean")
 TEACHER_TARGETS = ("binary", "soft", "action_flip", "magnitude", "kl", "advantage")
+# what the student gate learns from under imitation (ucmar.losses.imitation_gate)
+IMITATION_GATE_SCORES = ("gain", "kl", "dh")
 RECURRENT_CELLS = ("gru", "lstm")
 ENCODERS = ("cnn", "mlp")
 PRECISIONS = ("fp32", "bf16")  # what the encoder runs in
 PRECISION_OPTIONS = ("auto", *PRECISIONS)  # algo.precision: auto chooses for the machine
 SCHEDULES = ("constant", "linear")  # ucmar.training.schedules
+# the planners behaviour cloning imitates (ucmar.envs.experts)
+EXPERTS = ("prioritised", "lacam", "pibt")
 # observation name -> channels C of its (C, S, S) view: the paper's 3 (obstacles, agents,
 # goal), or those plus 4 guidance channels (one per move; ucmar.envs.pogema)
 OBSERVATION_CHANNELS = {"pogema": 3, "guided": 7}
@@ -166,11 +170,22 @@ class ImitationConfig:
     epochs: int = 4  # passes over the demonstrations
     minibatch: int = 32  # env steps (each with all N agents) per update
     lr: float = 1e-3
-    attempts: int = 10  # priority orders the planner tries per instance
+    attempts: int = 10  # priority orders / searches / rollouts the planner tries per instance
+    # the planner imitated: prioritised | lacam | pibt (lacam and pibt: collision_system soft)
+    expert: str = "prioritised"
     critic: bool = True  # also fit the critic to the demonstrations' discounted returns
     # the folder of the on-disk demonstration cache, shared by runs (keyed by everything
     # that determines the demonstrations); null: plan them in every run, keep nothing
     cache: str | None = "~/.cache/ucmar/demonstrations"
+    # the share of agent-steps cloned without their message (pi_obs instead of pi_full),
+    # so that the policy acts well with its gate open or shut (beyond the paper)
+    message_dropout: float = 0.0
+    # the student gate learned under imitation (ucmar.losses.imitation_gate; beyond the
+    # paper): null: not trained while cloning; gain: log pi_full(a*) - log pi_obs(a*) of the
+    # expert's action; kl: KL(pi_full || pi_obs); dh: the paper's top-2 entropy reduction
+    gate_score: str | None = None
+    gate_top: float = 0.5  # the share of informative agent-steps labelled "open"
+    gate_margin: float | None = None  # instead of gate_top: label score > margin "open"
 
 
 @dataclass
@@ -255,11 +270,13 @@ CHOICES = {
     "model.recurrent": (None, *RECURRENT_CELLS),
     "model.encoder": ENCODERS,
     "algo.precision": PRECISION_OPTIONS,
+    "algo.imitation.gate_score": (None, *IMITATION_GATE_SCORES),
     "algo.lr_schedule": SCHEDULES,
     "algo.entropy_schedule": SCHEDULES,
     "algo.compile": (False, True),
     "logger.backend": LOGGER_BACKENDS,
     "logger.mode": LOGGER_MODES,
+    "algo.imitation.expert": EXPERTS,
 }
 
 
@@ -416,6 +433,23 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if not isinstance(frames, int) or isinstance(frames, bool) or frames < (0 if episodes else 1):
         bad("algo.total_frames", frames, "an integer >= 1 (0 only with algo.imitation.episodes "
             "> 0: behaviour cloning alone, no PPO)")
+    expert = cfg.algo.imitation.expert
+    if episodes and expert != "prioritised" and cfg.env.collision_system != "soft":
+        bad("algo.imitation.expert", expert, "'prioritised' with env.collision_system="
+            f"{cfg.env.collision_system!r} (lacam and pibt plan following moves: soft only)")
+    icfg = cfg.algo.imitation
+    for path in ("algo.imitation.message_dropout", "algo.imitation.gate_top"):
+        if not 0.0 <= _get(cfg, path) <= 1.0:
+            bad(path, _get(cfg, path), "a number in [0, 1]")
+    if episodes and icfg.gate_score is not None and cfg.comm.gate != "student":
+        bad("algo.imitation.gate_score", icfg.gate_score,
+            f"null with comm.gate={cfg.comm.gate!r} (only the student gate is learned from a "
+            "score)")
+    if episodes and (icfg.gate_score is not None or icfg.message_dropout) \
+            and cfg.comm.messenger == "none":
+        bad("algo.imitation.message_dropout" if icfg.message_dropout else
+            "algo.imitation.gate_score", icfg.message_dropout or icfg.gate_score,
+            "0 / null with comm.messenger='none' (there is no message)")
     if episodes and recurrent_cell(cfg.comm, cfg.model) is not None:
         bad("algo.imitation.episodes", episodes,
             "0 with a recurrent core (behaviour cloning trains feed-forward policies only)")

@@ -41,9 +41,11 @@ from tensordict import TensorDict, TensorDictBase
 
 from ucmar import keys
 from ucmar.config import EnvConfig, ExperimentConfig, ImitationConfig
+from ucmar.envs.experts import plan_expert
 from ucmar.envs.factory import make_env_from_config
-from ucmar.envs.prioritised_planning import plan_prioritised
+from ucmar.losses.imitation_gate import dropout_logits, gate_score, imitation_gate_targets
 from ucmar.losses.quantile import quantile_huber_elementwise
+from ucmar.losses.teacher import gate_loss
 from ucmar.masking import masked_mean
 from ucmar.modules.policy import Policy
 from ucmar.progress import PhaseProgress, Sink
@@ -66,7 +68,8 @@ def demonstration_seed(seed: int) -> int:
 @torch.no_grad()
 def collect_demonstrations(env_cfg: EnvConfig, episodes: int, *, seed: int, gamma: float,
                            attempts: int = 10, num_envs: int = 8,
-                           progress: PhaseProgress | None = None) -> tuple[TensorDict, dict]:
+                           progress: PhaseProgress | None = None,
+                           expert: str = "prioritised") -> tuple[TensorDict, dict]:
     """``episodes`` planner-solved episodes as one TensorDict of env steps ``(M, N)``.
 
     Entries: the env's ``observation`` (uint8, the channels are 0/1), ``position``, ``goal``,
@@ -85,8 +88,8 @@ def collect_demonstrations(env_cfg: EnvConfig, episodes: int, *, seed: int, gamm
     chunks, tried, kept, solved_total = [], 0, 0, 0
     while kept < episodes:
         td = env.reset()
-        plans = [plan_prioritised(env.instance(b), horizon, seed=tried + b, attempts=attempts,
-                                  following=following) for b in range(num_envs)]
+        plans = [plan_expert(expert, env.instance(b), horizon, seed=tried + b, attempts=attempts,
+                             following=following) for b in range(num_envs)]
         tried += num_envs
         solved = np.array([p.all_solved for p in plans])
         solved_total += int(solved.sum())
@@ -159,7 +162,7 @@ EpochCallback = Callable[[CloningState], None]
 def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: float,
           beta_v: float, max_grad_norm: float, start: CloningState | None = None,
           on_epoch: EpochCallback | None = None, progress: bool = False,
-          sink: Sink | None = None) -> list[dict]:
+          sink: Sink | None = None, beta_g: float = 1.0) -> list[dict]:
     """Fit ``policy`` to ``demos`` (:func:`collect_demonstrations`) for ``cfg.epochs`` passes
     of shuffled minibatches of ``cfg.minibatch`` env steps, with its own Adam (``cfg.lr``).
 
@@ -167,6 +170,10 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
     ``cfg.critic``, ``beta_v`` times the quantile Huber loss of the critic's quantiles
     against the returns. Returns one row per epoch: the mean losses and the accuracy (the
     share of active agent-steps whose most likely action is the planner's).
+
+    With ``cfg.message_dropout`` or ``cfg.gate_score`` the loss is taken on
+    :func:`message_terms`: message dropout, the student gate's loss on the score's targets
+    (weight ``beta_g``), and the rows add both policies' cloning losses and the gate's rates.
 
     ``start`` continues a cloning that a checkpoint holds (its epochs are not repeated and
     the critic's return statistics are not observed again); ``on_epoch`` receives the
@@ -184,6 +191,7 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
         critic.observe_returns(demos.get(keys.VALUE_TARGET), demos.get(keys.ACTIVE))
     normalise = getattr(critic, "normalise_returns", lambda x: x)
     rows = list(start.rows)
+    explicit = cfg.gate_score is not None or cfg.message_dropout > 0
     per_epoch = -(-demos.shape[0] // cfg.minibatch)
     bar = PhaseProgress("cloning", cfg.epochs * per_epoch, unit="minibatch", enabled=progress,
                         initial=start.epochs_done * per_epoch, sink=sink)
@@ -194,11 +202,20 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
             for b, index in enumerate(batches):
                 mb = demos[index]
                 mb.set(keys.OBSERVATION, mb.get(keys.OBSERVATION).float())
-                policy.parts.head(policy.parts.trunk(mb))
                 active = mb.get(keys.ACTIVE)
-                logits, expert = mb.get(keys.LOGITS).float(), mb.get(keys.EXPERT_ACTION)
+                expert = mb.get(keys.EXPERT_ACTION)
+                if explicit:  # pi_obs and pi_full from one trunk pass (Eq. 24-25)
+                    terms = message_terms(policy, mb, cfg, expert, active, beta_g=beta_g)
+                    logits = terms.pop("logits")
+                    loss = terms.pop("loss")
+                    for k, v in terms.items():
+                        sums[k] = sums.get(k, 0.0) + float(v)
+                else:
+                    policy.parts.head(policy.parts.trunk(mb))
+                    logits = mb.get(keys.LOGITS).float()
+                    loss = torch.zeros(())
                 loss_bc = F.cross_entropy(logits[active], expert[active])
-                loss = loss_bc
+                loss = loss + loss_bc
                 if cfg.critic:
                     critic(mb)
                     per_step = quantile_huber_elementwise(
@@ -225,11 +242,47 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
     return rows
 
 
+def message_terms(policy: Policy, mb: TensorDict, cfg: ImitationConfig, expert: torch.Tensor,
+                  active: torch.Tensor, *, beta_g: float = 1.0) -> dict:
+    """The cloning terms that read the message apart (:mod:`ucmar.losses.imitation_gate`).
+
+    One trunk pass gives ``z_obs`` and ``Msg``; ``pi_obs = pi(z_obs)`` and ``pi_full =
+    pi(Fuse(z_obs, Msg))``. Returns ``logits`` (message dropout at
+    ``cfg.message_dropout``, for the cross-entropy), ``loss`` (``beta_g`` times the student
+    gate's class-balanced BCE against :func:`imitation_gate_targets` of ``cfg.gate_score``,
+    or 0) and floats for the row: ``loss_bc_full``, ``loss_bc_obs`` and, with a score,
+    ``loss_gate``, ``gate_target_rate`` and ``gate_rate`` (the executed gate's share open,
+    over active agents).
+    """
+    parts = policy.parts
+    parts.trunk(mb)
+    z_obs, message = mb.get(keys.Z_OBS), mb.get(keys.MESSAGE)
+    logits_obs = parts.head.logits(z_obs).float()
+    logits_full = parts.head.logits(parts.fusion.fuse(z_obs, message)).float()
+    out = {"logits": dropout_logits(logits_obs, logits_full, cfg.message_dropout),
+           "loss": torch.zeros(()),
+           "loss_bc_full": F.cross_entropy(logits_full[active], expert[active]).detach(),
+           "loss_bc_obs": F.cross_entropy(logits_obs[active], expert[active]).detach()}
+    if cfg.gate_score is not None:
+        neighbours = mb.get(keys.NEIGHBOUR_MASK, None)
+        informative = active if neighbours is None else active & neighbours.any(-1)
+        score = gate_score(cfg.gate_score, logits_obs, logits_full, expert)
+        target = imitation_gate_targets(score, informative, top=cfg.gate_top,
+                                        margin=cfg.gate_margin)
+        prob = parts.gate.prob(z_obs).squeeze(-1)
+        loss_gate = gate_loss(prob, target, mask=active, class_balanced=True)
+        out["loss"] = beta_g * loss_gate
+        out.update(loss_gate=loss_gate.detach(),
+                   gate_target_rate=masked_mean(target, active).detach(),
+                   gate_rate=masked_mean((prob > parts.gate.threshold).float(), active))
+    return out
+
+
 def demonstration_key(cfg: ExperimentConfig) -> dict:
     """Everything that determines the demonstrations of ``cfg``: the env, the planner's
     settings, the counts and seeds, the discount of the returns and :data:`DATA_VERSION`."""
     icfg = cfg.algo.imitation
-    return {"version": DATA_VERSION, "expert": getattr(icfg, "expert", "prioritised"),
+    return {"version": DATA_VERSION, "expert": icfg.expert,
             "env": asdict(cfg.env), "episodes": icfg.episodes, "attempts": icfg.attempts,
             "seed": demonstration_seed(cfg.seed), "num_envs": cfg.algo.num_envs,
             "gamma": cfg.algo.gamma}
@@ -332,7 +385,8 @@ def demonstrations(cfg: ExperimentConfig, *, sink: Sink | None = None) -> tuple[
                            enabled=cfg.logger.progress) as bar:
             demos, summary = collect_demonstrations(
                 cfg.env, icfg.episodes, seed=cfg.seed, gamma=cfg.algo.gamma,
-                attempts=icfg.attempts, num_envs=cfg.algo.num_envs, progress=bar)
+                attempts=icfg.attempts, num_envs=cfg.algo.num_envs, progress=bar,
+                expert=icfg.expert)
     finally:
         set_rng_state(saved)
     if cache is not None:
@@ -357,5 +411,5 @@ def pretrain(policy: Policy, cfg: ExperimentConfig, *, start: CloningState | Non
 
     rows = clone(policy, demos, algo.imitation, kappa=algo.kappa, beta_v=algo.beta_v,
                  max_grad_norm=algo.max_grad_norm, start=start, on_epoch=with_summary,
-                 progress=cfg.logger.progress, sink=sink)
+                 progress=cfg.logger.progress, sink=sink, beta_g=algo.beta_g)
     return [{**summary, **row} for row in rows]

@@ -1,0 +1,79 @@
+"""The student gate learned under imitation (beyond the paper): where the expert's action
+says a message helps.
+
+Cloning gives the teacher what reinforcement learning lacks, the expert's action ``a*``, so
+whether a message helps can be measured directly instead of through the sharpness of the
+policy (the paper's ``dH``, Eq. 27, which the messages that matter most often *lower*):
+
+- :func:`demonstration_gain` ``= log pi_full(a*) - log pi_obs(a*)``, with
+  ``pi_full = pi(Fuse(z_obs, Msg))`` and ``pi_obs = pi(z_obs)`` (Eq. 24-25): how much more
+  likely the message makes the expert's move.
+- :func:`gate_score` is that gain, ``KL(pi_full || pi_obs)`` (I2C's causal effect) or the
+  paper's ``dH``, per agent-step.
+- :func:`imitation_gate_targets` labels the informative agent-steps (active, with a
+  neighbour) whose score is above ``margin``, or among the ``top`` share of the minibatch's
+  scores: the target ``y`` of the student gate ``g_hat = G_phi(z_obs)`` (Eq. 19, 21), which
+  is trained on it with the class-balanced BCE of Eq. 31 (:func:`~ucmar.losses.teacher.gate_loss`).
+
+The policy is cloned with *message dropout* (:func:`dropout_logits`): each agent-step's
+cross-entropy is taken on ``pi_obs`` with probability ``p`` and on ``pi_full`` otherwise, so
+that both fit the demonstrations and the policy acts well whichever way its gate goes.
+Shapes: logits ``(*B, N, A)``, actions ``(*B, N)``, scores and masks ``(*B, N)``.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ucmar.losses.teacher import entropy_reduction, message_kl
+
+SCORES = ("gain", "kl", "dh")
+
+
+def demonstration_gain(logits_obs: torch.Tensor, logits_full: torch.Tensor,
+                       expert: torch.Tensor) -> torch.Tensor:
+    """``log pi_full(a*) - log pi_obs(a*)`` in nats, detached: ``(*B, N)``."""
+    index = expert.long().unsqueeze(-1)
+    full = torch.log_softmax(logits_full.detach(), -1).gather(-1, index).squeeze(-1)
+    obs = torch.log_softmax(logits_obs.detach(), -1).gather(-1, index).squeeze(-1)
+    return full - obs
+
+
+def gate_score(score: str, logits_obs: torch.Tensor, logits_full: torch.Tensor,
+               expert: torch.Tensor) -> torch.Tensor:
+    """The per-agent-step score that the gate target thresholds (:data:`SCORES`)."""
+    if score == "gain":
+        return demonstration_gain(logits_obs, logits_full, expert)
+    if score == "kl":
+        return message_kl(logits_obs.detach(), logits_full.detach())
+    if score == "dh":
+        return entropy_reduction(logits_obs.detach(), logits_full.detach())
+    raise ValueError(f"score={score!r} is not valid; expected one of {SCORES}")
+
+
+def imitation_gate_targets(score: torch.Tensor, informative: torch.Tensor, *,
+                           top: float = 0.5, margin: float | None = None) -> torch.Tensor:
+    """``y = 1`` for the informative agent-steps whose ``score`` exceeds ``margin`` or, when
+    ``margin`` is None, for the ``round(top * M)`` highest scores of the ``M`` informative
+    ones (ties broken by position); 0 elsewhere (an agent with no neighbour has nothing to
+    gain). Float ``(*B, N)``."""
+    if margin is not None:
+        return ((score > margin) & informative).to(score.dtype)
+    if not 0.0 <= top <= 1.0:
+        raise ValueError(f"top must lie in [0, 1], got top={top!r}")
+    flat = torch.zeros(score.numel(), dtype=score.dtype)
+    where = informative.reshape(-1).nonzero().squeeze(-1)
+    kept = int(round(top * where.numel()))
+    if kept:
+        order = torch.sort(score.reshape(-1)[where], descending=True, stable=True).indices
+        flat[where[order[:kept]]] = 1.0
+    return flat.reshape(score.shape)
+
+
+def dropout_logits(logits_obs: torch.Tensor, logits_full: torch.Tensor, p: float,
+                   generator: torch.Generator | None = None) -> torch.Tensor:
+    """Per agent-step, ``logits_obs`` with probability ``p`` and ``logits_full`` otherwise."""
+    if p <= 0.0:
+        return logits_full
+    drop = torch.rand(logits_obs.shape[:-1], generator=generator) < p
+    return torch.where(drop.unsqueeze(-1), logits_obs, logits_full)

@@ -1,0 +1,99 @@
+"""The gate learned under imitation: the demonstration gain, its targets, message dropout."""
+
+import math
+from dataclasses import replace
+
+import pytest
+import torch
+
+from ucmar.config import ConfigError, ImitationConfig, ModelConfig, comm_preset, validate
+from ucmar.losses.imitation_gate import (
+    demonstration_gain,
+    dropout_logits,
+    gate_score,
+    imitation_gate_targets,
+)
+
+
+def test_the_gain_is_how_much_more_likely_the_message_makes_the_expert_action():
+    # pi_obs uniform over 5 actions; pi_full: action 0 has e^(ln 4) = 4 of 4 + 4 * 1 = 8
+    logits_obs = torch.zeros(1, 2, 5)
+    logits_full = torch.tensor([[[math.log(4.0), 0, 0, 0, 0]] * 2])
+    gain = demonstration_gain(logits_obs, logits_full, torch.tensor([[0, 1]]))
+    # log(4/8) - log(1/5) = log 2.5; log(1/8) - log(1/5) = log 0.625
+    torch.testing.assert_close(gain, torch.tensor([[math.log(2.5), math.log(0.625)]]))
+
+
+def test_kl_and_dh_scores_are_the_teacher_quantities():
+    logits_obs = torch.zeros(1, 1, 5)
+    logits_full = torch.tensor([[[math.log(4.0), 0, 0, 0, 0]]])
+    # KL(pi_full || uniform) = sum p log(5 p) with p = (1/2, 1/8 x 4)
+    kl = 0.5 * math.log(2.5) + 4 * 0.125 * math.log(0.625)
+    assert gate_score("kl", logits_obs, logits_full, torch.tensor([[0]])).item() == \
+        pytest.approx(kl)
+    # dH = H2(uniform top-2) - H2(1/2, 1/8 renormalised to 0.8, 0.2) = ln 2 - H(0.8)
+    h = -(0.8 * math.log(0.8) + 0.2 * math.log(0.2))
+    assert gate_score("dh", logits_obs, logits_full, torch.tensor([[0]])).item() == \
+        pytest.approx(math.log(2) - h)
+    with pytest.raises(ValueError, match="score='x'"):
+        gate_score("x", logits_obs, logits_full, torch.tensor([[0]]))
+
+
+def test_targets_open_the_top_share_of_informative_agent_steps():
+    score = torch.tensor([[3.0, 1.0, 9.0, 5.0]])
+    informative = torch.tensor([[True, True, False, True]])  # the 9 has no neighbour
+    # 3 informative, top half: round(1.5) = 2 of them, the 5 and the 3
+    y = imitation_gate_targets(score, informative, top=0.5)
+    assert y.tolist() == [[1.0, 0.0, 0.0, 1.0]]
+    assert imitation_gate_targets(score, informative, top=0.0).sum() == 0
+    assert imitation_gate_targets(score, informative, top=1.0).tolist() == [[1.0, 1.0, 0.0, 1.0]]
+    # a margin instead: scores above 2 among the informative
+    assert imitation_gate_targets(score, informative, margin=2.0).tolist() == \
+        [[1.0, 0.0, 0.0, 1.0]]
+    ties = imitation_gate_targets(torch.ones(1, 4), torch.ones(1, 4, dtype=torch.bool), top=0.5)
+    assert ties.sum() == 2  # exactly the share, even among ties
+
+
+def test_message_dropout_takes_the_no_message_logits_at_its_rate():
+    obs, full = torch.zeros(200, 8, 5), torch.ones(200, 8, 5)
+    assert torch.equal(dropout_logits(obs, full, 0.0), full)
+    assert torch.equal(dropout_logits(obs, full, 1.0), obs)
+    mixed = dropout_logits(obs, full, 0.25, generator=torch.Generator().manual_seed(0))
+    share = (mixed[..., 0] == 0).float().mean().item()
+    assert abs(share - 0.25) < 0.03  # 1600 draws: 3 standard errors is about 0.03
+    assert ((mixed == 0).all(-1) | (mixed == 1).all(-1)).all()  # whole rows, never mixed
+
+
+def test_cloning_trains_the_student_gate_on_the_gain(tiny):
+    from ucmar.strategies import build_policy
+    from ucmar.training.imitation import clone, collect_demonstrations
+
+    cfg = tiny()
+    env = replace(cfg.env, num_agents=6, on_target="nothing", collision_system="soft",
+                  observation="guided")
+    demos, _ = collect_demonstrations(env, 4, seed=3, gamma=0.99, num_envs=4)
+    torch.manual_seed(0)
+    comm = replace(comm_preset("ucmar"), relative_position=5)
+    comm = replace(comm, selector=replace(comm.selector, top_k=None))
+    policy = build_policy(comm, ModelConfig(hidden=32, conv_channels=8, message_dim=16), 11, 7)
+    icfg = ImitationConfig(episodes=4, epochs=12, minibatch=8, lr=3e-3, message_dropout=0.5,
+                           gate_score="gain", gate_top=0.5)
+    rows = clone(policy, demos, icfg, kappa=0.05, beta_v=0.5, max_grad_norm=0.5)
+    assert {"loss_bc_full", "loss_bc_obs", "loss_gate", "gate_rate"} <= rows[0].keys()
+    assert rows[-1]["loss_gate"] < rows[0]["loss_gate"]
+    assert rows[-1]["loss_bc_full"] < rows[0]["loss_bc_full"]
+    assert rows[-1]["loss_bc_obs"] < rows[0]["loss_bc_obs"]
+    assert 0.0 < rows[-1]["gate_target_rate"] <= 0.5
+
+
+@pytest.mark.parametrize("overrides,message", [
+    (dict(gate_score="gain"), "comm.gate='constant'"),
+    (dict(message_dropout=1.5), "algo.imitation.message_dropout=1.5"),
+    (dict(gate_top=-0.1), "algo.imitation.gate_top=-0.1"),
+    (dict(gate_score="entropy"), "algo.imitation.gate_score='entropy'"),
+])
+def test_bad_imitation_gate_settings_are_refused_by_name(tiny, overrides, message):
+    cfg = tiny(comm=comm_preset("always"))
+    icfg = replace(ImitationConfig(episodes=2), **overrides)
+    with pytest.raises(ConfigError, match=message):
+        validate(replace(cfg, algo=replace(cfg.algo, imitation=icfg)))
