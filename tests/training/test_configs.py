@@ -47,7 +47,21 @@ TASK_PRESETS = {
                                     max_steps=128, collision_system="soft", observation="guided"),
     "learn_comm": dict(comm="ucmar", family="warehouse", on_target="finish", max_steps=64,
                        collision_system="priority", observation="guided"),
+    "quickstart": dict(comm="ucmar", family="random", on_target="finish", max_steps=64,
+                       collision_system="priority", observation="guided"),
 }
+
+
+def test_quickstart_is_the_default_env_cloned_from_the_planner():
+    """The README's main job: the default env (the paper's), its policy cloned from 2000
+    planner episodes with sender offsets from every agent in the radius, sampled at T=1.5."""
+    default = to_dataclass(compose_cfg(["run_dir=."]))
+    cfg = validate(to_dataclass(compose_cfg(["+experiment=quickstart", "run_dir=."])))
+    assert replace(cfg.env, observation="pogema") == default.env
+    assert (cfg.algo.total_frames, cfg.algo.imitation.episodes, cfg.algo.imitation.epochs) == \
+        (0, 2000, 8)
+    assert (cfg.comm.relative_position, cfg.comm.selector.top_k, cfg.eval.temperature) == \
+        (5, None, 1.5)
 
 
 @pytest.mark.parametrize("preset", sorted(p.stem for p in (CONF / "experiment").glob("*.yaml")))
