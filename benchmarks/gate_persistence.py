@@ -20,12 +20,12 @@ import argparse
 from pathlib import Path
 
 import torch
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
 from ucmar.checkpoint_evaluation import load_for_evaluation
+from ucmar.compute import resolve_precision
 from ucmar.envs.factory import make_env_from_config
-from ucmar.modules.gates import hard_gates
+from ucmar.execution import Execution
 from ucmar.training.checkpoint import CHECKPOINT_NAME
 
 
@@ -54,13 +54,12 @@ def main(argv=None) -> None:
     print("|---|---|---|---|---|---|")
     for run in args.runs:
         _, trained, env_cfg, policy = load_for_evaluation(run / CHECKPOINT_NAME)
-        policy.parts.encoder.set_compute(trained.algo.precision)
-        env = make_env_from_config(env_cfg, num_envs=args.envs, seed=trained.eval.seed,
-                                   split="eval")
-        torch.manual_seed(trained.eval.seed)
-        with (hard_gates(policy.parts.gate), set_exploration_type(ExplorationType.RANDOM),
-              torch.no_grad()):
-            rollout = env.rollout(args.steps, policy.actor, break_when_any_done=False)
+        policy.parts.encoder.set_compute(resolve_precision(trained.algo.precision).value)
+        execution = Execution.of(policy, greedy=False)  # sampled actions, the executed gate
+        env = execution.env(make_env_from_config(env_cfg, num_envs=args.envs,
+                                                 seed=trained.eval.seed, split="eval"))
+        with execution.running(trained.eval.seed) as actor:
+            rollout = env.rollout(args.steps, actor, break_when_any_done=False)
         gate = rollout.get(keys.GATE).squeeze(-1)
         informative = rollout.get(keys.ACTIVE) & rollout.get(keys.NEIGHBOUR_MASK).any(-1)
         rate = float(gate[informative].mean())

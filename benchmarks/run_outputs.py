@@ -17,8 +17,8 @@ import torch
 
 from ucmar.config import EnvConfig, ModelConfig
 from ucmar.envs.factory import make_env_from_config
-from ucmar.envs.render import animate_policy
 from ucmar.integrations.export import export_policy
+from ucmar.integrations.run_outputs import animate_policy
 from ucmar.strategies import build_policy, comm_preset
 
 

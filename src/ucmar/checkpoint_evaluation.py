@@ -1,10 +1,11 @@
 """Evaluate a trained checkpoint on any env, decentralised (the library behind
 ``python -m ucmar.evaluate``).
 
-Only the actor runs (paper Section 5.8): no teacher, no critic, the student gate
-thresholded (``hard_gate``), each agent seeing its own observation and its selected
-neighbours' messages. Episodes come from the ``eval`` split (disjoint from training) and
-are fixed by ``eval.seed`` alone, so every checkpoint meets the same instances.
+Only the actor runs (paper Section 5.8, as :class:`ucmar.execution.Execution` sets it
+up): no teacher, no critic, the student gate thresholded, each agent seeing its own
+observation and its selected neighbours' messages. Episodes come from the ``eval`` split
+(disjoint from training) and are fixed by ``eval.seed`` alone, so every checkpoint meets
+the same instances.
 
 What may differ from training, and what may not
 -----------------------------------------------
@@ -200,20 +201,23 @@ def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
         The summary (what ``eval_summary.json`` holds) plus ``"per_episode"``:
         ``{policy: {metric: [value per episode]}}``.
     """
-    from ucmar.evaluation import AStarPolicy, UniformRandomPolicy, evaluate_policy
+    from ucmar.evaluation import (
+        AStarPolicy,
+        UniformRandomPolicy,
+        evaluate_execution,
+        evaluate_policy,
+    )
+    from ucmar.execution import Execution
 
     ckpt, trained, env_cfg, policy = load_for_evaluation(
         path, env, num_agents=num_agents, episodes=episodes, num_envs=num_envs, seed=seed,
         temperature=temperature)
     seed = trained.eval.seed if seed is None else seed
     name = trained.comm.name
-    # a recurrent core needs its state primer in the env
-    extra = {"core": policy.parts.core} if policy.parts.core is not None else {}
+    execution = Execution.of(policy, greedy=greedy, temperature=temperature)
     torch.manual_seed(seed)  # sampled actions (and random gates): reproducible per call
-    results = {name: evaluate_policy(policy.actor, env_cfg, episodes=episodes,
-                                     num_envs=num_envs, seed=seed, greedy=greedy,
-                                     hard_gate=policy.parts.gate, head=policy.parts.head,
-                                     temperature=temperature, **extra)}
+    results = {name: evaluate_execution(execution, env_cfg, episodes=episodes,
+                                        num_envs=num_envs, seed=seed)}
     if references:
         for ref, module in (("uniform_random", UniformRandomPolicy()),
                             ("astar", AStarPolicy(env_cfg.obs_radius, seed=seed))):

@@ -3,7 +3,9 @@
 Execution follows paper Section 5.8: the actor alone runs (no teacher, no critic), the
 student gate is thresholded (Eq. 21-22), and each agent sees only its observation and the
 messages of its selected neighbours. Actions are sampled from the policy (``greedy=False``,
-the default) or taken as its mode.
+the default) or taken as its mode. The actor runs as :class:`ucmar.execution.Execution`
+sets it up (:func:`evaluate_execution`; :func:`evaluate_policy` builds one from its
+arguments).
 
 The instances are fixed by the evaluation seed alone, so every method meets the same
 ones: evaluation round ``r`` re-seeds the env with ``seed * 1_000_003 + r`` on the
@@ -21,13 +23,12 @@ import torch
 from pogema.a_star_policy import AStarAgent
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
 from ucmar.config import EnvConfig
-from ucmar.envs.factory import make_env_from_config, with_policy_transforms
+from ucmar.envs.factory import make_env_from_config
+from ucmar.execution import OWN_GATE, Execution, GateOverride
 from ucmar.metrics import episode_metrics, summarize
-from ucmar.modules import hard_gates, sampling_temperature
 
 
 class UniformRandomPolicy(TensorDictModuleBase):
@@ -97,33 +98,40 @@ def first_episode_per_row(rollout: TensorDictBase) -> TensorDictBase:
     return rollout
 
 
-@torch.no_grad()
 def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = 32, num_envs: int = 8,
                     seed: int = 0, num_agents: int | None = None, greedy: bool = False,
-                    hard_gate=None, core=None, head=None,
-                    temperature: float = 1.0) -> EvalResult:
+                    hard_gate=None, core=None, head=None, temperature: float = 1.0,
+                    gate_override: GateOverride = OWN_GATE) -> EvalResult:
     """Run ``policy`` (any TensorDict module writing ``("agents", "action")``) on
     ``episodes`` held-out instances; ``num_agents`` overrides the trained agent count
     (zero-shot scaling). ``hard_gate`` is the student gate to switch to execution mode;
     ``core`` the policy's recurrent core, if any; ``head`` its policy head, whose logits
-    are divided by ``temperature`` while sampling (:func:`ucmar.modules.sampling_temperature`)."""
+    are divided by ``temperature`` while sampling (:func:`ucmar.modules.sampling_temperature`);
+    ``gate_override`` the executed gate. These make the :class:`~ucmar.execution.Execution`
+    that :func:`evaluate_execution` runs."""
+    execution = Execution(policy, gate=hard_gate, core=core, head=head, greedy=greedy,
+                          temperature=temperature, gate_override=gate_override)
+    return evaluate_execution(execution, env_cfg, episodes=episodes, num_envs=num_envs,
+                              seed=seed, num_agents=num_agents)
+
+
+def evaluate_execution(execution: Execution, env_cfg: EnvConfig, *, episodes: int = 32,
+                       num_envs: int = 8, seed: int = 0,
+                       num_agents: int | None = None) -> EvalResult:
+    """Run ``execution`` (:class:`~ucmar.execution.Execution`) on ``episodes`` held-out
+    instances of ``env_cfg`` (round ``r`` seeded ``seed * 1_000_003 + r``, see the module
+    docstring); ``num_agents`` overrides the env's agent count (zero-shot scaling). Torch's
+    RNG is seeded with ``seed`` inside a fork, so sampled actions and gates repeat and the
+    caller's RNG is kept."""
     num_envs = min(num_envs, episodes)
-    env = with_policy_transforms(make_env_from_config(
-        env_cfg, num_envs=num_envs, seed=0, split="eval", num_agents=num_agents), core)
+    env = execution.env(make_env_from_config(
+        env_cfg, num_envs=num_envs, seed=0, split="eval", num_agents=num_agents))
     collected: dict[str, list[torch.Tensor]] = {}
-    # sampled actions and gates repeat (the caller's RNG is kept); the gate thresholded
-    with torch.random.fork_rng(), hard_gates(hard_gate), sampling_temperature(head, temperature):
-        torch.manual_seed(seed)
-        _collect(env, policy, env_cfg, episodes, num_envs, seed, greedy, collected)
+    with execution.running(seed) as actor:
+        for r in range(math.ceil(episodes / num_envs)):
+            env.set_seed(seed * 1_000_003 + r)
+            rollout = env.rollout(env_cfg.max_steps, actor, break_when_any_done=False)
+            for k, v in episode_metrics(first_episode_per_row(rollout)).items():
+                collected.setdefault(k, []).append(v)
     per_episode = {k: torch.cat(v)[:episodes] for k, v in collected.items()}
     return EvalResult.from_episodes(per_episode)
-
-
-def _collect(env, policy, env_cfg, episodes, num_envs, seed, greedy, collected):
-    for r in range(math.ceil(episodes / num_envs)):
-        env.set_seed(seed * 1_000_003 + r)
-        mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
-        with set_exploration_type(mode):
-            rollout = env.rollout(env_cfg.max_steps, policy, break_when_any_done=False)
-        for k, v in episode_metrics(first_episode_per_row(rollout)).items():
-            collected.setdefault(k, []).append(v)

@@ -10,23 +10,25 @@ import torch
 from ucmar import run_files
 from ucmar.config import as_dict
 from ucmar.envs.factory import make_env_from_config
-from ucmar.evaluation import AStarPolicy, UniformRandomPolicy, evaluate_policy
+from ucmar.evaluation import AStarPolicy, UniformRandomPolicy, evaluate_execution, evaluate_policy
+from ucmar.execution import Execution
 from ucmar.figures import plot_training_curves
-from ucmar.modules import hard_gates
 from ucmar.preflight import finished_run_summary
 from ucmar.summary_table import print_summary_table
 from ucmar.training.loop import setup, train_prepared
 
 
 def export_actor(policy, path: Path) -> None:
-    """Save the decentralised actor alone (no teacher, no critic), in execution mode.
+    """Save the decentralised actor alone (no teacher, no critic), in execution mode: its
+    gate as :class:`~ucmar.execution.Execution` hardens it (the exploration type, a
+    setting of the caller, is not saved).
 
     Load it with plain torch: ``actor = torch.load(path, weights_only=False)``; it maps a
     tensordict with the env's keys to ``("agents", "action")``.
     """
     buffer = io.BytesIO()
-    with hard_gates(policy.parts.gate):
-        torch.save(policy.actor, buffer)
+    with Execution.of(policy).running() as actor:
+        torch.save(actor, buffer)
     run_files.write_bytes(path, buffer.getvalue())
 
 
@@ -49,10 +51,9 @@ def run_experiment(cfg) -> dict:
         return finished
     policy, last_row = train_prepared(cfg, run_dir)
     ev = cfg.eval
-    results = {cfg.comm.name: evaluate_policy(
-        policy.actor, cfg.env, episodes=ev.episodes, num_envs=ev.num_envs, seed=ev.seed,
-        greedy=ev.greedy, hard_gate=policy.parts.gate, core=policy.parts.core,
-        head=policy.parts.head, temperature=ev.temperature)}
+    execution = Execution.of(policy, greedy=ev.greedy, temperature=ev.temperature)
+    results = {cfg.comm.name: evaluate_execution(
+        execution, cfg.env, episodes=ev.episodes, num_envs=ev.num_envs, seed=ev.seed)}
     if ev.references:
         results["uniform_random"] = evaluate_policy(UniformRandomPolicy(), cfg.env,
                                                     episodes=ev.episodes, num_envs=ev.num_envs,

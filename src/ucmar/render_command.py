@@ -4,8 +4,8 @@
 [--checkpoint C [--frames F] [--sample]] [key=value ...]`` (``python -m
 ucmar.render_command`` is the same command): without ``--checkpoint`` a PNG of one
 instance (:func:`ucmar.envs.render.render_map_instance`), with it a GIF of checkpoint
-``C``'s actor on that instance (:func:`ucmar.envs.render.animate_policy`), the policy
-loaded and checked by :func:`ucmar.checkpoint_evaluation.load_for_evaluation`.
+``C``'s actor on that instance (:func:`ucmar.integrations.run_outputs.animate_policy`), the
+policy loaded and checked by :func:`ucmar.checkpoint_evaluation.load_for_evaluation`.
 
 It lives here, beside :mod:`ucmar.checkpoint_evaluation`, and not in
 :mod:`ucmar.envs.render`, because loading a checkpoint needs the strategy registry and the
@@ -20,7 +20,8 @@ from ucmar.checkpoint_evaluation import load_for_evaluation
 from ucmar.cli import ArgumentParser, command
 from ucmar.envs.maps import generate
 from ucmar.envs.pogema import PogemaEnv
-from ucmar.envs.render import MAX_FRAMES, animate_policy, render_map_instance
+from ucmar.envs.render import MAX_FRAMES, render_map_instance
+from ucmar.integrations.run_outputs import animate_policy
 
 
 def main(argv=None) -> None:

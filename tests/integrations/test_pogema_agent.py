@@ -8,8 +8,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
 from ucmar.envs import PogemaEnv
+from ucmar.envs.factory import with_policy_transforms
 from ucmar.envs.maps import generate
-from ucmar.evaluation import with_policy_transforms
 from ucmar.integrations.export import export_policy
 from ucmar.integrations.pogema import ObservationTypeError, PogemaAgent, observations_to_arrays
 from ucmar.modules import hard_gates

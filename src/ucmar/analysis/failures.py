@@ -39,7 +39,7 @@ cell after ``t`` steps, the *window* the last ``W = 16`` steps ``[max(0, H - W),
 Output, in ``out`` (default ``<run_dir>/failures``): ``failures.csv`` (one row per policy,
 actions and horizon: agents, success rate, and each class as a fraction of all agents, so
 that the classes sum to ``1 - SR``), ``failures.json`` (the same with counts) and
-``failures.md`` (the table). ``docs/results.md`` explains how to read it.
+``failures.md`` (the table). ``docs/experiment-log.md`` explains how to read it.
 """
 
 from __future__ import annotations
@@ -50,17 +50,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys, run_files
 from ucmar.analysis.cli import boolean, command_line, int_list, parse_args
 from ucmar.analysis.report import md_table, write_markdown
 from ucmar.checkpoint_evaluation import load_for_evaluation
 from ucmar.cli import ArgumentParser
-from ucmar.envs.factory import make_env_from_config, with_policy_transforms
+from ucmar.envs.factory import make_env_from_config
 from ucmar.envs.guidance import goal_distances
 from ucmar.evaluation import AStarPolicy
-from ucmar.modules import hard_gates
+from ucmar.execution import Execution
 from ucmar.view_planner import ViewAStarPolicy
 
 NAME = "failures"
@@ -161,22 +160,22 @@ def count_classes(episodes: list[Episode], horizon: int) -> dict[str, int]:
 # --------------------------------------------------------------------------- rollouts
 
 
-@torch.no_grad()
 def play(policy, env_cfg, *, episodes: int, num_envs: int, seed: int, probe: int,
          greedy: bool = True, hard_gate=None, core=None) -> list[Episode]:
     """Play ``episodes`` held-out episodes of ``env_cfg`` with ``policy`` up to ``probe``
-    steps each (the instances of :func:`ucmar.evaluation.evaluate_policy`)."""
+    steps each (the instances of :func:`ucmar.evaluation.evaluate_policy`), as the
+    :class:`~ucmar.execution.Execution` of ``policy`` with ``hard_gate`` and ``core``."""
+    execution = Execution(policy, gate=hard_gate, core=core, greedy=greedy)
     num_envs = min(num_envs, episodes)
     cfg = replace(env_cfg, max_steps=probe)
     base = make_env_from_config(cfg, num_envs=num_envs, seed=0, split="eval")
-    env = with_policy_transforms(base, core)
-    mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+    env = execution.env(base)
     out: list[Episode] = []
-    with torch.random.fork_rng(), hard_gates(hard_gate), set_exploration_type(mode):
+    with execution.running() as actor:
         for r in range(math.ceil(episodes / num_envs)):
             env.set_seed(seed * 1_000_003 + r)
             torch.manual_seed(seed * 1_000_003 + r)
-            out.extend(_play_round(env, base, policy, probe))
+            out.extend(_play_round(env, base, actor, probe))
     return out[:episodes]
 
 

@@ -28,13 +28,15 @@ grey line from it to every neighbour it hears (the selected neighbours; all othe
 agents for strategies without a selector, as :func:`ucmar.metrics.message_degree` counts).
 Inactive (finished) agents are drawn faded.
 
-``record_episode(env, policy, max_frames)`` runs one episode of a TorchRL policy on a
-:class:`~ucmar.envs.PogemaEnv` (a single instance, ``batch_size=1``) and returns an
-:class:`EpisodeTrace`; ``animate_episode(trace, path)`` writes the GIF with Pillow (a dependency of
-matplotlib, so it is always there), drawing the map once and only the moving artists per
-frame;
-``animate_policy(policy, env, path)`` does both for a trained policy in execution mode. Frames are
-bounded by ``max_frames`` (default :data:`MAX_FRAMES`) so the file stays small and quick.
+``episode_trace(env, rollout)`` reads an :class:`EpisodeTrace` from a ``(T,)`` rollout of a
+:class:`~ucmar.envs.PogemaEnv` (a single instance, ``batch_size=1``);
+``record_episode(env, policy, max_frames)`` rolls out any TorchRL policy for it (the caller
+sets the exploration type and the gates' mode); ``animate_episode(trace, path)`` writes the
+GIF with Pillow (a dependency of matplotlib, so it is always there), drawing the map once
+and only the moving artists per frame. Frames are bounded by ``max_frames`` (default
+:data:`MAX_FRAMES`) so the file stays small and quick. A trained policy in execution mode
+is animated by :func:`ucmar.integrations.run_outputs.animate_policy`: this module draws
+what it is given and never runs a policy's modules itself.
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ from PIL import Image
 
 from ucmar import keys
 
-__all__ = ["EpisodeTrace", "agent_colors", "animate_episode", "animate_policy",
+__all__ = ["EpisodeTrace", "agent_colors", "animate_episode", "episode_trace",
            "record_episode", "render_instance", "render_map_instance"]
 
 _OBSTACLE_COLOR = "#2b2b2b"
@@ -218,13 +220,22 @@ def _links(step, n: int) -> list[np.ndarray]:
 
 @torch.no_grad()
 def record_episode(env, policy, max_frames: int = MAX_FRAMES) -> EpisodeTrace:
-    """Run ``policy`` for at most ``max_frames - 1`` steps (stopping when the episode ends)
-    on ``env`` (a :class:`~ucmar.envs.PogemaEnv` with ``batch_size=1``, possibly wrapped in
-    the policy's transforms); the caller sets the exploration type and the gates' mode."""
+    """Run ``policy`` (a TorchRL policy) for at most ``max_frames - 1`` steps (stopping
+    when the episode ends) on ``env`` (a :class:`~ucmar.envs.PogemaEnv` with
+    ``batch_size=1``, possibly wrapped in the policy's transforms) and read its
+    :func:`episode_trace`; the caller sets the exploration type and the gates' mode."""
     if max_frames < 2:
         raise ValueError(f"max_frames={max_frames!r} is not valid; expected an integer >= 2")
+    return episode_trace(env, env.rollout(max_frames - 1, policy, break_when_any_done=True)[0])
+
+
+def episode_trace(env, rollout) -> EpisodeTrace:
+    """The :class:`EpisodeTrace` of ``rollout``, a ``(T,)`` rollout from a reset (row 0 of
+    ``env.rollout``'s ``(1, T)``) of ``env`` (a :class:`~ucmar.envs.PogemaEnv` with
+    ``batch_size=1``, possibly wrapped in transforms): positions and activity at every step
+    and after the last one, and the gate and the links heard where the rollout holds a
+    gate."""
     base = getattr(env, "base_env", env)
-    rollout = env.rollout(max_frames - 1, policy, break_when_any_done=True)[0]  # (T,)
     n = base.num_agents
     inst = base.instance(0)
     positions = torch.cat([rollout.get(keys.POSITION),
@@ -294,25 +305,6 @@ def animate_episode(trace: EpisodeTrace, path: str | os.PathLike, *, fps: int = 
     images[0].save(os.fspath(path), format="GIF", save_all=True, append_images=images[1:],
                    duration=int(1000 / fps), loop=0)
     return trace.num_frames
-
-
-def animate_policy(policy, env, path: str | os.PathLike, *, greedy: bool = True, seed: int = 0,
-                   max_frames: int = MAX_FRAMES, title: str | None = None) -> int:
-    """One episode of ``policy`` (a :class:`~ucmar.modules.Policy`) on ``env`` (one
-    instance, ``batch_size=1``), in execution mode (hard gate), written as a GIF by
-    :func:`animate_episode`; returns the number of frames. The command line that draws a
-    map or animates a checkpoint is :mod:`ucmar.render_command`."""
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
-    from ucmar.envs.factory import with_policy_transforms
-    from ucmar.modules import hard_gates
-
-    env = with_policy_transforms(env, policy.parts.core)
-    mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
-    with torch.random.fork_rng(), hard_gates(policy.parts.gate), set_exploration_type(mode):
-        torch.manual_seed(seed)
-        trace = record_episode(env, policy.actor, max_frames)
-    return animate_episode(trace, path, title=title)
 
 
 if __name__ == "__main__":

@@ -42,7 +42,6 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import torch
 import yaml
 
 from ucmar import run_files
@@ -58,6 +57,7 @@ from ucmar.metrics import (
 BENCHMARK_CSV = "benchmark_results.csv"
 BENCHMARK_SUMMARY = "benchmark_summary.json"
 BENCHMARK_TABLE = "benchmark_summary.md"
+BENCHMARK_FIGURE = "benchmark.png"  # CSR and ISR against the number of agents
 # ucmar's metric -> its column in benchmark_results.csv (POGEMA's makespan takes the name)
 PAPER_COLUMNS = {"success_rate": "success_rate", "episode_success": "episode_success",
                  "sum_of_costs": "sum_of_costs", "makespan": "paper_makespan",
@@ -271,12 +271,22 @@ def rollout_pogema_metrics(rollout, on_target: str) -> list[dict]:
 @dataclass
 class PolicyToRun:
     """A TensorDict policy and what it needs: the gate to harden, a recurrent core, the
-    policy head whose logits a sampling temperature divides."""
+    policy head whose logits a sampling temperature divides, and the executed gate
+    (a :class:`~ucmar.execution.GateOverride`; None: the policy's own gate)."""
 
     module: object
     hard_gate: object = None
     core: object = None
     head: object = None
+    gate_override: object = None
+
+    def execution(self, greedy: bool, temperature: float):
+        """The :class:`~ucmar.execution.Execution` that runs this policy."""
+        from ucmar.execution import OWN_GATE, Execution
+
+        return Execution(self.module, gate=self.hard_gate, core=self.core, head=self.head,
+                         greedy=greedy, temperature=temperature,
+                         gate_override=self.gate_override or OWN_GATE)
 
 
 def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_radius: int, *,
@@ -293,7 +303,9 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
     differ from ``pogema_v0``'s only where they reach the ring around the padded grid.
     ``observation`` is the env's ``env.observation`` (``guided`` for a policy trained on the
     guidance channels, which ucmar's env computes from each map file's static grid).
-    Sampled actions come from ``softmax(logits / temperature)`` of each policy's ``head``."""
+    Sampled actions come from ``softmax(logits / temperature)`` of each policy's ``head``.
+    Each policy runs as its :meth:`PolicyToRun.execution`, torch's RNG seeded with ``seed``
+    once for all its instances."""
     instances = benchmark_instances(spec)
     if pad:
         shape = tuple(max(item.instance.shape[i] for item in instances) for i in (0, 1))
@@ -305,12 +317,11 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
     rows = []
     for name, policy in policies.items():
         results: dict[int, dict] = {}
-        with torch.random.fork_rng():
-            torch.manual_seed(seed)
+        execution = policy.execution(greedy, temperature)
+        with execution.running(seed) as actor:
             for (_, n), items in groups.items():
-                for item, metrics in zip(items, _run_group(policy, items, n, spec, obs_radius,
-                                                           num_envs, greedy, observation,
-                                                           temperature)):
+                for item, metrics in zip(items, _run_group(execution, actor, items, n, spec,
+                                                           obs_radius, num_envs, observation)):
                     results[id(item)] = metrics
         for item in instances:
             rows.append({"policy": name, "map_name": item.map_name,
@@ -319,14 +330,12 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
     return rows
 
 
-def _run_group(policy: PolicyToRun, items, n, spec, obs_radius, num_envs, greedy, observation,
-               temperature):
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
+def _run_group(execution, actor, items, n, spec, obs_radius, num_envs, observation):
+    """The rows of ``items`` (one map shape, ``n`` agents), ``actor`` executing (inside
+    ``execution.running()``)."""
     from ucmar.envs import PogemaEnv
-    from ucmar.evaluation import first_episode_per_row, with_policy_transforms
+    from ucmar.evaluation import first_episode_per_row
     from ucmar.metrics import episode_metrics
-    from ucmar.modules import hard_gates, sampling_temperature
 
     batch = min(num_envs, len(items))
     env = PogemaEnv("file", n, max_steps=spec.max_episode_steps, on_target=spec.on_target,
@@ -334,16 +343,12 @@ def _run_group(policy: PolicyToRun, items, n, spec, obs_radius, num_envs, greedy
                     batch_size=batch, split="eval", observation=observation,
                     map_str=items[0].instance.to_map_string())
     core = env.core
-    env = with_policy_transforms(env, policy.core)
-    mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+    env = execution.env(env)
     out = []
     for start in range(0, len(items), batch):
         chunk = [it.instance for it in items[start:start + batch]]
         core.fix_instances(chunk + [chunk[-1]] * (batch - len(chunk)))
-        with torch.no_grad(), hard_gates(policy.hard_gate), set_exploration_type(mode), \
-                sampling_temperature(policy.head, temperature):
-            rollout = env.rollout(spec.max_episode_steps, policy.module,
-                                  break_when_any_done=False)
+        rollout = env.rollout(spec.max_episode_steps, actor, break_when_any_done=False)
         first = first_episode_per_row(rollout)
         paper = episode_metrics(first)
         ours = rollout_pogema_metrics(first, spec.on_target)
@@ -388,7 +393,12 @@ def summary_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def write_outputs(out: Path, rows: list[dict], summary: dict, meta: dict) -> None:
+def write_outputs(out: Path, rows: list[dict], summary: dict, meta: dict, *,
+                  published: str | None = None) -> None:
+    """The CSV, JSON and markdown of a benchmark run, and :data:`BENCHMARK_FIGURE` (with
+    ``published``: that set's published rows dashed beside them)."""
+    from ucmar.integrations.benchmark_figure import plot_benchmark
+
     out.mkdir(parents=True, exist_ok=True)
     columns = ["policy", "map_name", "num_agents", "seed", *POGEMA_METRICS,
                *[c for c in PAPER_COLUMNS.values() if any(c in r for r in rows)]]
@@ -397,22 +407,34 @@ def write_outputs(out: Path, rows: list[dict], summary: dict, meta: dict) -> Non
     run_files.write_json(out / BENCHMARK_SUMMARY,  # strict: NaN as null
                          {**meta, "summary": {p: {str(n): s for n, s in v.items()}
                                               for p, v in summary.items()}})
+    where = meta.get("benchmark", {}).get("path", "a benchmark file")
+    plot_benchmark(summary, out / BENCHMARK_FIGURE, published=published,
+                   title=f"{meta.get('strategy', 'policies')} on {where}")
 
 
 def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
                        agents: list[int] | None = None, maps: int | None = None,
                        references: bool = False, num_envs: int = 8, greedy: bool = False,
                        seed: int | None = None, out: str | Path | None = None,
-                       pad: bool = False, temperature: float = EvalConfig.temperature) -> dict:
+                       pad: bool = False, temperature: float = EvalConfig.temperature,
+                       published: str | None = None) -> dict:
     """Run a checkpoint's actor (and optionally A* and uniform random) on a benchmark file.
 
     ``load`` is :func:`ucmar.checkpoint_evaluation.load_for_evaluation` (passed in, so that this module
     does not import the CLI that calls it). Writes :data:`BENCHMARK_CSV`,
-    :data:`BENCHMARK_SUMMARY` and :data:`BENCHMARK_TABLE` to ``out`` (default
-    ``<checkpoint's folder>/benchmark/<file stem>/``); returns the summary with ``"rows"``
-    and ``"out"``.
+    :data:`BENCHMARK_SUMMARY`, :data:`BENCHMARK_TABLE` and :data:`BENCHMARK_FIGURE` to
+    ``out`` (default ``<checkpoint's folder>/benchmark/<file stem>/``; ``published``: a set
+    of :data:`~ucmar.integrations.published.PUBLISHED` drawn dashed in the figure); returns
+    the summary with ``"rows"`` and ``"out"``.
     """
+    from ucmar.config import ConfigError
     from ucmar.evaluation import AStarPolicy, UniformRandomPolicy
+    from ucmar.integrations.benchmark_figure import check_published
+
+    try:
+        check_published(published)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
 
     spec = load_benchmark(path, agents, maps)
     ckpt, trained, _, policy = load(checkpoint, None, num_envs=num_envs, temperature=temperature)
@@ -439,7 +461,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
             "iteration": ckpt.get("iteration"), "benchmark": spec.describe(),
             "trained_env": asdict(trained.env), "protocol": _protocol(eval_env),
             "greedy": greedy, "temperature": temperature, "eval_seed": seed, "padded": pad}
-    write_outputs(out, rows, summary, meta)
+    write_outputs(out, rows, summary, meta, published=published)
     return {**meta, "summary": summary, "rows": rows, "out": str(out)}
 
 
@@ -463,7 +485,8 @@ def main(c: dict, load) -> float:
                                num_envs=c["eval"]["num_envs"], greedy=c["eval"]["greedy"],
                                seed=c["eval"]["seed"], out=c.get("out"),
                                pad=bool(c.get("benchmark_pad", False)),
-                               temperature=c["eval"]["temperature"])
+                               temperature=c["eval"]["temperature"],
+                               published=c.get("benchmark_published"))
     except (BenchmarkFileError, ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)

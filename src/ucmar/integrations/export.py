@@ -43,7 +43,7 @@ from tensordict import TensorDict
 from torch import nn
 
 from ucmar import keys
-from ucmar.modules import hard_gates
+from ucmar.execution import Execution
 
 EXPORT_FILE = "policy.pt2"
 META_FILE = "ucmar.json"  # metadata saved inside policy.pt2 (torch.export extra_files)
@@ -101,7 +101,7 @@ def export_policy(parts, path: str | Path | None = None) -> torch.export.Exporte
     was_training = module.training
     module.eval()
     try:
-        with hard_gates(parts.gate), torch.no_grad():
+        with Execution.of(parts, greedy=True).running():  # the gate hardened, no grad
             program = torch.export.export(module, example, dynamic_shapes=dims)
     finally:
         module.train(was_training)

@@ -196,15 +196,14 @@ class _ActorRunner:
     """``policy.pt``: the TorchRL actor, with its recurrent state carried across steps."""
 
     def __init__(self, path: Path, device: str, greedy: bool):
-        from torchrl.envs.utils import ExplorationType
-
         from ucmar import keys
+        from ucmar.execution import action_exploration
 
         self.keys = keys
         self.device = torch.device(device)
         self.actor = torch.load(path, map_location=self.device, weights_only=False)
         self.in_channels = _encoder_channels(self.actor)
-        self.mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+        self.mode = action_exploration(greedy)
         self.state: dict = {}
 
     @torch.no_grad()
