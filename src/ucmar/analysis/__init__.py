@@ -7,7 +7,13 @@
     python -m ucmar.analysis.generalization runs=DIR  # Fig. 7, Table 1: OOD families, team sizes
 
 Each writes a PNG, a CSV and a markdown table into ``out`` (default
-``docs/results/<name>/``). Shared pieces, one job per module: :mod:`~ucmar.analysis.runs`
+``docs/results/<name>/``). Two more read one checkpoint (output beside it)::
+
+    python -m ucmar.analysis.failures     checkpoint=C  # why agents fail, in classes
+    python -m ucmar.analysis.gate_control checkpoint=C  # own gate vs a random gate at its
+                                                        # rate vs all open, paired
+
+Shared pieces, one job per module: :mod:`~ucmar.analysis.runs`
 (finding and reading run directories), :mod:`~ucmar.analysis.methods` (method ids, labels,
 styles), :mod:`~ucmar.analysis.aggregate` (seed aggregation),
 :mod:`~ucmar.analysis.radar` (radar normalisation), :mod:`~ucmar.analysis.report`

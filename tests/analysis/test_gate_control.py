@@ -1,0 +1,168 @@
+"""The paired random-gate control on tiny checkpoints (untrained, wide random weights):
+an always-open gate gives three identical modes and exactly zero differences, the
+Bernoulli mode runs at the measured rate, env overrides and benchmark files, and bad
+input refused by name before any work."""
+
+import csv
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import pytest
+import torch
+import yaml
+
+from ucmar.analysis import gate_control as G
+from ucmar.config import ConfigError, as_dict, comm_preset
+from ucmar.metrics import paired_difference
+from ucmar.strategies import build_policy, observation_shape
+from ucmar.training.checkpoint import save_checkpoint
+
+PER_EPISODE = ("success_rate", "episode_success", "sum_of_costs", "collisions", "gate_rate",
+               "messages_per_agent_step")
+
+
+def write_checkpoint(folder, strategy):
+    """``folder/checkpoint.pt``: the tiny config's ``strategy``, weights drawn wide so that
+    gates and actions vary with the view."""
+    from helpers import tiny_config
+
+    cfg = tiny_config(folder)
+    cfg = replace(cfg, comm=comm_preset(strategy),
+                  env=replace(cfg.env, num_agents=4, size=9, max_steps=20))
+    torch.manual_seed(0)
+    in_channels, side = observation_shape(cfg.env)
+    policy = build_policy(cfg.comm, cfg.model, side, in_channels)
+    with torch.no_grad():
+        for p in policy.actor.parameters():
+            p.normal_(0.0, 0.6)
+    save_checkpoint(folder / "checkpoint.pt", policy=policy.state_dict(), config=as_dict(cfg),
+                    iteration=0)
+    return folder / "checkpoint.pt"
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    root = tmp_path_factory.mktemp("gate_control")
+    return {s: write_checkpoint(root / s, s) for s in ("always", "ucmar")}
+
+
+def by_mode(rows, actions):
+    return {m: [r for r in rows if r["actions"] == actions and r["mode"] == m] for m in G.MODES}
+
+
+def strip(row):
+    return {k: v for k, v in row.items() if k not in ("mode", "gate")}
+
+
+def test_an_always_open_gate_gives_three_identical_modes_and_zero_differences(checkpoints,
+                                                                               tmp_path):
+    s = G.main([f"checkpoint={checkpoints['always']}", "episodes=4", "num_envs=2",
+                f"out={tmp_path}"])
+    for actions in G.ACTIONS:
+        modes = by_mode(s["rows"], actions)
+        assert len(modes["own"]) == 4
+        assert [strip(r) for r in modes["own"]] == [strip(r) for r in modes["random"]] \
+            == [strip(r) for r in modes["open"]]
+        summary = s["summary"][actions]
+        assert summary["rate"] == 1.0 and summary["modes"]["random"]["gate"] == "bernoulli(p=1)"
+        for name in ("own-random", "own-open"):
+            for metric, d in summary["differences"][name].items():
+                assert tuple(d) == (0.0, 0.0, 0.0, "n/a"), (name, metric)
+    with open(tmp_path / G.EPISODES_CSV, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * 3 * 4 and set(PER_EPISODE) <= set(rows[0])
+    saved = json.loads((tmp_path / G.SUMMARY_JSON).read_text())
+    assert saved["summary"]["greedy"]["differences"]["own-open"]["success_rate"] == [
+        0.0, 0.0, 0.0, "n/a"]
+    assert "paired Student-t" in saved["interval"]
+    table = (tmp_path / G.TABLE_MD).read_text()
+    assert table.count("| sampled | own-random |") == 1 and "bernoulli(p=1)" in table
+
+
+def test_the_paired_difference_of_identical_columns_is_exactly_zero():
+    values = [0.25, 0.5, 1.0, 0.0, 0.75]
+    assert paired_difference(values, list(values)) == (0.0, 0.0, 0.0, "n/a")
+    mean, low, high, _ = paired_difference([v + d for v, d in zip(values, (0, .1, .2, .1, 0))],
+                                           values)
+    assert low < mean < high and mean == pytest.approx(0.08)
+
+
+def test_the_random_mode_runs_at_the_own_gate_measured_rate(checkpoints, tmp_path):
+    run = G.prepare(checkpoints["ucmar"], episodes=24, num_envs=8)
+    s = G.gate_control(run, actions=["sampled"])
+    summary = s["summary"]["sampled"]
+    own = by_mode(s["rows"], "sampled")["own"]
+    rate = sum(r["gate_rate"] for r in own) / len(own)
+    assert 0.05 < rate < 0.95 and summary["rate"] == pytest.approx(rate)
+    assert summary["modes"]["random"]["gate"] == f"bernoulli(p={rate:.3g})"
+    # 24 episodes x 4 agents x up to 20 steps: the measured Bernoulli rate is near p
+    assert summary["modes"]["random"]["gate_rate"][0] == pytest.approx(rate, abs=0.06)
+    assert summary["modes"]["open"]["gate_rate"][0] == 1.0
+    assert abs(summary["differences"]["own-random"]["gate_rate"][0]) < 0.06
+
+
+def test_env_overrides_and_one_action_kind(checkpoints, tmp_path):
+    s = G.main([f"checkpoint={checkpoints['always']}", "episodes=2", "num_envs=2",
+                "actions=greedy", "modes=own,open", "env.max_steps=8", "num_agents=3",
+                f"out={tmp_path}"])
+    assert list(s["summary"]) == ["greedy"]
+    assert list(s["summary"]["greedy"]["modes"]) == ["own", "open"]
+    assert list(s["summary"]["greedy"]["differences"]) == ["own-open"]
+    assert s["env"]["max_steps"] == 8 and s["env"]["num_agents"] == 3
+    assert max(r["episode_length"] for r in s["rows"]) <= 8
+
+
+def write_benchmark(folder):
+    folder.mkdir()
+    maps = {"room": ".........\n.........\n....#....\n.........\n.........",
+            "open": "......\n......\n......\n......"}
+    (folder / "maps.yaml").write_text(yaml.safe_dump(maps))
+    environment = {"on_target": "nothing", "max_episode_steps": 12, "collision_system": "soft",
+                   "seed": {"grid_search": [0, 1]}, "num_agents": {"grid_search": [2, 3]},
+                   "map_name": {"grid_search": ["room", "open"]}}
+    path = folder / "tiny.yaml"
+    path.write_text(yaml.safe_dump({"environment": environment}))
+    return path
+
+
+def test_a_benchmark_file_scores_isr_and_csr_per_instance(checkpoints, tmp_path):
+    path = write_benchmark(tmp_path / "bench")
+    s = G.main([f"checkpoint={checkpoints['always']}", f"benchmark={path}", "num_envs=4",
+                "actions=sampled", f"out={tmp_path / 'out'}"])
+    modes = by_mode(s["rows"], "sampled")
+    assert len(modes["own"]) == 2 * 2 * 2  # maps x agent counts x seeds
+    assert {"ISR", "CSR", "map_name", "num_agents", "seed"} <= set(modes["own"][0])
+    assert [strip(r) for r in modes["own"]] == [strip(r) for r in modes["random"]]
+    assert set(s["summary"]["sampled"]["differences"]["own-open"]) == set(G.BENCHMARK_METRICS)
+    assert s["benchmark"]["map_names"] == ["room", "open"]
+
+
+@pytest.mark.parametrize("argument, message", [
+    ("modes=own,coin", r"modes='own,coin' is not valid \('coin' is not one\).*"
+                       r"\['own', 'random', 'open'\]"),
+    ("modes=random,open", "it must hold 'own'"),
+    ("actions=fast", r"actions='fast' is not valid.*\['sampled', 'greedy'\]"),
+    ("env.colour=red", r"env.colour is not an env setting.*'family'"),
+    ("episodes=0", "episodes=0 is not valid"),
+    ("benchmark_maps=2", "need benchmark="),
+    ("temperature=0", "temperature=0.0 is not valid"),
+])
+def test_bad_input_is_refused_by_name_before_any_work(checkpoints, tmp_path, argument,
+                                                     message):
+    out = tmp_path / "never"
+    with pytest.raises(ConfigError, match=message):
+        G.main([f"checkpoint={checkpoints['always']}", argument, f"out={out}"])
+    assert not out.exists()
+
+
+def test_the_command_exits_2_with_one_line(checkpoints, tmp_path):
+    out = tmp_path / "never"
+    for argument in ("modes=coin", f"benchmark={tmp_path / 'missing.yaml'}"):
+        done = subprocess.run([sys.executable, "-m", "ucmar.analysis.gate_control",
+                               f"checkpoint={checkpoints['always']}", argument, f"out={out}"],
+                              capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2, done.stderr
+        assert done.stderr.startswith("error: ") and done.stderr.count("\n") == 1
+    assert not out.exists()
