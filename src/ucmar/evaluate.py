@@ -13,7 +13,7 @@ Hydra app; its config is ``conf/evaluate.yaml``. Examples::
         env.map_options.path=maps.yaml env.map_options.map_name=room-8x8 num_agents=4
 
 A path holding ``=`` or ``,`` (reserved by Hydra's override grammar) is quoted inside the
-override: ``"checkpoint='/data/lr=3e-4,seed=0/checkpoint.pt'"``.
+override: ``"checkpoint='runs/lr=3e-4,seed=0/checkpoint.pt'"``.
 
 What may differ from the training env, the checks made before any work and the files
 written are described in :mod:`ucmar.checkpoint_evaluation`. Failures end in one line and
@@ -60,6 +60,7 @@ class EvaluateConfig:
     benchmark_agents: list[int] | None = None
     benchmark_maps: int | None = None
     benchmark_pad: bool = False
+    benchmark_published: str | None = None  # random | mazes: their published rows, dashed
 
 
 # absolute, so that the app also finds it when called in-process (not as __main__)
@@ -90,7 +91,7 @@ def _with_threads(c: dict) -> dict:
                                 or threads < 1):
         raise ConfigError(f"num_threads={threads!r} is not valid; expected null (the free "
                           "cores) or an integer >= 1")
-    apply_threads(threads)
+    apply_threads(threads, say=None)  # quiet: a refused evaluation prints its one line only
     return c
 
 

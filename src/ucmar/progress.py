@@ -35,7 +35,7 @@ class PhaseProgress:
             from tqdm import tqdm
 
             self._bar = tqdm(total=total, initial=initial, desc=phase, unit=unit,
-                             dynamic_ncols=True, leave=True)
+                             dynamic_ncols=True, leave=True, mininterval=0.5)
 
     def update(self, n: float = 1, *, report: bool = True, **numbers) -> None:
         if self._bar is not None:

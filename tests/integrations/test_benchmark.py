@@ -223,6 +223,17 @@ def test_cli_writes_results_and_summary_with_references(tiny_run, tmp_path):
     assert isr[1] <= isr[0] <= isr[2] and summary["summary"]["ucmar"]["4"]["instances"] == 4
     assert "| ucmar | 4 | 4 |" in (out / "benchmark_summary.md").read_text()
     assert "| astar | 4 |" in proc.stdout
+    assert (out / "benchmark.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_cli_refuses_a_bad_published_set_before_any_work(tiny_run, tmp_path):
+    path = write_benchmark(tmp_path / "bench", obs_radius=3)
+    proc = subprocess.run(
+        [sys.executable, "-m", "ucmar.evaluate", f"checkpoint='{tiny_run / 'checkpoint.pt'}'",
+         f"benchmark='{path}'", "benchmark_published=warehouse", f"out='{tmp_path / 'never'}'"],
+        capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "benchmark_published='warehouse'" in proc.stderr
+    assert not (tmp_path / "never").exists()
 
 
 def test_cli_refuses_an_obs_radius_the_checkpoint_does_not_read(tiny_run, tmp_path):

@@ -20,6 +20,7 @@ num_threads: null
 benchmark: null         # a POGEMA-benchmark experiment YAML (maps.yaml beside it): docs/environment.md
 benchmark_agents: null  # e.g. [8,32]: these agent counts of its num_agents grid
 benchmark_maps: null    # e.g. 16: the first 16 maps of its map_name grid
+benchmark_published: null  # random | mazes: draw that set's published rows (dashed) in benchmark.png
 benchmark_pad: false    # true: pad its maps to one shape as POGEMA draws a map's outside (one batch, faster)
 eval:
   seed: null         # null: the checkpoint's eval.seed (the instances of its results.json)
