@@ -11,7 +11,7 @@
 # PogemaAgent builds the channels inside plain pogema_v0 (docs/deployment.md).
 #
 # Training is behaviour cloning of prioritised planning (algo.imitation, beyond the paper;
-# docs/results.md, "Imitation of prioritised planning"): 1000 planner-solved episodes, 8
+# docs/results.md; the runs: docs/experiment-log.md, "Imitation of prioritised planning"): 1000 planner-solved episodes, 8
 # epochs, no PPO after it (algo.total_frames=0: PPO's per-agent reward undid the cloned
 # coordination), about 9 minutes per run on this 2-core machine. The messages carry the
 # sender's offset (comm.relative_position=5) and ucmar reads every agent within its radius
