@@ -32,8 +32,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from ucmar import keys
+from ucmar.envs.moves import MOVES
 
-_MOVES = np.array([(-1, 0), (1, 0), (0, -1), (0, 1)])  # actions 1..4: up, down, left, right
 _INF = np.iinfo(np.int32).max
 
 
@@ -76,7 +76,7 @@ def first_steps(free: np.ndarray, dist_to_target: np.ndarray) -> np.ndarray:
     here = dist_to_target[:, c, c].astype(np.int64)
     actions = np.zeros(m, dtype=np.int64)
     for a in range(4, 0, -1):  # the first of up, down, left, right wins: assign it last
-        r, col = c + _MOVES[a - 1, 0], c + _MOVES[a - 1, 1]
+        r, col = c + MOVES[a, 0], c + MOVES[a, 1]
         nearer = free[:, r, col] & (dist_to_target[:, r, col].astype(np.int64) == here - 1)
         actions[nearer & (here != _INF) & (here > 0)] = a
     return actions

@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from pogema.grid_config import GridConfig
 
 from ucmar.config import OBSERVATION_CHANNELS
 from ucmar.envs.maps import bfs_distances
+from ucmar.envs.moves import MOVES
 
 GUIDANCE_CHANNELS = OBSERVATION_CHANNELS["guided"] - OBSERVATION_CHANNELS["pogema"]
 FAR = 10**6  # the distance of walls and of cells that cannot reach the goal
-_STEPS = np.array(GridConfig().MOVES[1:], dtype=np.int64)  # (4, 2): up, down, left, right
+_STEPS = MOVES[1:]  # (4, 2): up, down, left, right
 
 
 def goal_distances(obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:

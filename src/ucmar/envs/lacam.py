@@ -41,7 +41,7 @@ import numpy as np
 
 from ucmar.envs.guidance import FAR, goal_distances
 from ucmar.envs.maps import MapInstance
-from ucmar.envs.prioritised_planning import ACTION_STEPS
+from ucmar.envs.moves import ACTION_STEPS
 
 __all__ = ["SearchPlan", "plan_lacam", "plan_pibt"]
 

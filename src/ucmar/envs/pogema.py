@@ -58,8 +58,8 @@ from ucmar.config import (
 )
 from ucmar.envs.guidance import FAR, GUIDANCE_CHANNELS, goal_distances, guidance
 from ucmar.envs.maps import MAP_FAMILIES, MapInstance, generate
+from ucmar.envs.moves import MOVES
 
-MOVES = np.array(GridConfig().MOVES, dtype=np.int64)  # (5, 2): wait, up, down, left, right
 SPLITS = ("train", "eval")
 _SPLIT_OFFSET = {"train": 0, "eval": 2**31}
 

@@ -24,13 +24,12 @@ import heapq
 from dataclasses import dataclass
 
 import numpy as np
-from pogema.grid_config import GridConfig
 
 from ucmar.envs.guidance import FAR, goal_distances
 from ucmar.envs.maps import MapInstance
+from ucmar.envs.moves import ACTION_STEPS
 
-# (dr, dc) of the actions 0 wait, 1 up, 2 down, 3 left, 4 right: POGEMA's GridConfig.MOVES
-ACTION_STEPS = tuple(tuple(move) for move in GridConfig().MOVES)
+# the action that undoes each action (ACTION_STEPS: ucmar.envs.moves)
 _OPPOSITE = tuple(ACTION_STEPS.index((-dr, -dc)) for dr, dc in ACTION_STEPS)
 
 

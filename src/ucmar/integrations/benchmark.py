@@ -45,7 +45,7 @@ import numpy as np
 import yaml
 
 from ucmar import run_files
-from ucmar.config import EnvConfig, EvalConfig
+from ucmar.config import COLLISION_SYSTEMS, ON_TARGET, EnvConfig, EvalConfig
 from ucmar.envs.maps import MapInstance, load_maps, pad_like_pogema
 from ucmar.metrics import (
     POGEMA_METRIC_BOUNDS,
@@ -64,8 +64,6 @@ PAPER_COLUMNS = {"success_rate": "success_rate", "episode_success": "episode_suc
                  "collisions": "collisions", "obstacle_bumps": "obstacle_bumps",
                  "episode_length": "episode_length", "gate_rate": "gate_rate",
                  "messages_per_agent_step": "messages_per_agent_step"}
-ON_TARGET = ("nothing", "finish")
-COLLISION_SYSTEMS = ("priority", "block_both", "soft")
 _READ_KEYS = ("on_target", "max_episode_steps", "collision_system", "obs_radius", "seed",
               "num_agents", "map_name", "scenarios")
 
