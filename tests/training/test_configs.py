@@ -47,6 +47,8 @@ TASK_PRESETS = {
                                     max_steps=128, collision_system="soft", observation="guided"),
     "learn_comm": dict(comm="ucmar", family="warehouse", on_target="finish", max_steps=64,
                        collision_system="priority", observation="guided"),
+    "pogema_benchmark_mazes": dict(comm="ucmar", family="benchmark_mazes", on_target="nothing",
+                                   max_steps=128, collision_system="soft", observation="guided"),
     "quickstart": dict(comm="ucmar", family="random", on_target="finish", max_steps=64,
                        collision_system="priority", observation="guided"),
 }

@@ -1,0 +1,16 @@
+# @package _global_
+# Training for the POGEMA benchmark's protocol on Mazes (on_target="nothing", 128 steps, soft
+# collisions): benchmark_mazes maps (ucmar.envs.maps.benchmark_ranges), 16 agents while
+# training (the shared policy runs at any count: evaluate at 8-64). Behaviour cloning of
+# LaCAM (algo.imitation.expert=lacam, beyond the paper): LaCAM solves every 16-agent maze
+# instance measured and half of the 32-agent ones (benchmarks/planner_reference.py), so 16
+# agents is where it gives whole solved episodes within the budget. The rest as
+# pogema_benchmark_random: guidance channels, sender offsets, every agent in the radius.
+defaults:
+  - pogema_benchmark_random
+env:
+  family: benchmark_mazes
+  num_agents: 16
+algo:
+  imitation:
+    expert: lacam
