@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from helpers import tiny_config
 from test_train import read_rows
 
 from ucmar import run_files
@@ -60,12 +61,28 @@ def die_at_minibatch(monkeypatch, n):
     return calls
 
 
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """The uninterrupted run of each budget, trained once for every cut."""
+    runs = {}
+
+    def get(frames):
+        if frames not in runs:
+            root = tmp_path_factory.mktemp(f"full{frames}")
+            cfg = cloning_config(lambda run_dir: tiny_config(run_dir), "full", root,
+                                 frames=frames)
+            loop.train(cfg)
+            runs[frames] = cfg
+        return runs[frames]
+
+    return get
+
+
 @pytest.mark.parametrize("frames", [0, 64])  # cloning alone; cloning, then PPO
 @pytest.mark.parametrize("cut", ["first epoch", "last epoch", "between epochs"])
 def test_a_cloning_cut_anywhere_resumes_to_the_uninterrupted_numbers(tiny, tmp_path, monkeypatch,
-                                                                    frames, cut):
-    full = cloning_config(tiny, "full", tmp_path, frames=frames)
-    loop.train(full)
+                                                                    uninterrupted, frames, cut):
+    full = uninterrupted(frames)
     per_epoch = -(-imitation.demonstrations(full)[0].shape[0] // 4)
     broken = cloning_config(tiny, "broken", tmp_path, frames=frames)
     at = {"first epoch": 2, "last epoch": 2 * per_epoch + 2,
@@ -172,7 +189,7 @@ def test_a_real_kill_9_during_cloning_resumes_to_the_uninterrupted_numbers(tmp_p
             "env.max_steps=16", "env.on_target=nothing", "env.collision_system=soft",
             "model.hidden=16", "model.conv_channels=8", "model.message_dim=16",
             "model.quantiles=4", "algo.num_envs=2", "algo.rollout_steps=16",
-            "algo.total_frames=0", "algo.imitation.episodes=24", "algo.imitation.epochs=6",
+            "algo.total_frames=0", "algo.imitation.episodes=12", "algo.imitation.epochs=4",
             "algo.imitation.minibatch=2", "algo.imitation.cache=null", "eval.episodes=4",
             "eval.num_envs=2", "eval.references=false", "logger=none", "num_threads=1"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -197,7 +214,7 @@ def test_a_real_kill_9_during_cloning_resumes_to_the_uninterrupted_numbers(tmp_p
     proc.wait()
     assert not (tmp_path / "killed" / run_files.RESULTS_JSON).exists()
     done = load_checkpoint(checkpoint)["imitation"]["epochs_done"]
-    assert 1 <= done < 6
+    assert 1 <= done < 4
     run("killed", "resume=true")
     for name in (run_files.IMITATION_CSV, run_files.EVAL_EPISODES_CSV):
         assert (tmp_path / "killed" / name).read_text() == (tmp_path / "full" / name).read_text()
