@@ -544,3 +544,8 @@ def _get(cfg, path: str):
     for part in path.split("."):
         value = getattr(value, part)
     return value
+
+
+def planned_iterations(algo) -> int:
+    """The number of iterations of a run: ``ceil(total_frames / (num_envs * rollout_steps))``."""
+    return math.ceil(algo.total_frames / (algo.num_envs * algo.rollout_steps))

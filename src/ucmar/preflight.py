@@ -13,11 +13,19 @@ or :class:`~ucmar.training.checkpoint.CheckpointError` (exit code 2).
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 from ucmar import run_files
-from ucmar.config import ConfigError, EnvConfig, ExperimentConfig, as_dict, to_dataclass, validate
+from ucmar.config import (
+    ConfigError,
+    EnvConfig,
+    ExperimentConfig,
+    as_dict,
+    planned_iterations,
+    to_dataclass,
+    validate,
+)
+from ucmar.run_files import refuse_existing_run
 from ucmar.training.checkpoint import RESUME_SECTIONS, check_compatible, load_checkpoint
 from ucmar.training.logging import check_backend
 
@@ -69,18 +77,6 @@ def check_run_dir(cfg: ExperimentConfig) -> None:
     if cfg.resume and checkpoint.is_file():
         state = load_checkpoint(checkpoint)
         check_compatible(state["config"], as_dict(cfg), RESUME_SECTIONS, "the resumed run")
-
-
-def refuse_existing_run(run_dir: Path, resume: bool) -> None:
-    """:class:`ConfigError` when ``run_dir`` holds a run and ``resume`` is false."""
-    if not resume and run_files.holds_run(run_dir):
-        raise ConfigError(f"{str(run_dir)!r} already holds a run; resume=true continues it, "
-                          "or choose another directory (hydra.run.dir=...)")
-
-
-def planned_iterations(algo) -> int:
-    """The number of iterations of a run: ``ceil(total_frames / (num_envs * rollout_steps))``."""
-    return math.ceil(algo.total_frames / (algo.num_envs * algo.rollout_steps))
 
 
 def finished_run_summary(cfg: ExperimentConfig) -> dict | None:

@@ -37,6 +37,8 @@ import secrets
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
+from ucmar.config import ConfigError
+
 CONFIG_YAML = "config.yaml"
 METRICS_CSV = "metrics.csv"
 IMITATION_CSV = "imitation.csv"
@@ -145,3 +147,10 @@ def _unlink_quietly(path: Path) -> None:
         os.unlink(path)
     except OSError:  # already gone, or the folder refuses: nothing more can be done
         pass
+
+
+def refuse_existing_run(run_dir: Path, resume: bool) -> None:
+    """:class:`ConfigError` when ``run_dir`` holds a run and ``resume`` is false."""
+    if not resume and holds_run(run_dir):
+        raise ConfigError(f"{str(run_dir)!r} already holds a run; resume=true continues it, "
+                          "or choose another directory (hydra.run.dir=...)")

@@ -18,7 +18,14 @@ from torchrl.envs.utils import ExplorationType
 
 from ucmar import keys, run_files
 from ucmar.compute import apply_threads, resolve_precision
-from ucmar.config import ExperimentConfig, as_dict, sequence_length, to_dataclass, validate
+from ucmar.config import (
+    ExperimentConfig,
+    as_dict,
+    planned_iterations,
+    sequence_length,
+    to_dataclass,
+    validate,
+)
 from ucmar.envs.factory import make_env_from_config, with_policy_transforms
 from ucmar.errors import DivergedError
 from ucmar.losses import UcmarLoss
@@ -26,7 +33,6 @@ from ucmar.losses.teacher import message_statistics
 from ucmar.masking import masked_mean
 from ucmar.metrics import TASK_METRICS, episode_metrics, message_degree
 from ucmar.modules.policy import Policy
-from ucmar.preflight import planned_iterations, refuse_existing_run
 from ucmar.strategies import build_policy
 from ucmar.training import imitation, minibatches
 from ucmar.training.advantages import penalise_communication
@@ -96,7 +102,7 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
     frames_per_batch = algo.num_envs * algo.rollout_steps
     iterations = planned_iterations(algo)
     start, checkpoint_path = 0, run_dir / CHECKPOINT_NAME
-    refuse_existing_run(run_dir, cfg.resume)
+    run_files.refuse_existing_run(run_dir, cfg.resume)
     state = None
     if cfg.resume and checkpoint_path.is_file():
         state = load_checkpoint(checkpoint_path)
