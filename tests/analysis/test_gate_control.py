@@ -148,6 +148,7 @@ def test_a_benchmark_file_scores_isr_and_csr_per_instance(checkpoints, tmp_path)
     ("episodes=0", "episodes=0 is not valid"),
     ("benchmark_maps=2", "need benchmark="),
     ("temperature=0", "temperature=0.0 is not valid"),
+    ("tau_exec=0.7", "tau_exec=0.7 needs a checkpoint whose gate is the student gate"),
 ])
 def test_bad_input_is_refused_by_name_before_any_work(checkpoints, tmp_path, argument,
                                                      message):
@@ -166,3 +167,16 @@ def test_the_command_exits_2_with_one_line(checkpoints, tmp_path):
         assert done.returncode == 2, done.stderr
         assert done.stderr.startswith("error: ") and done.stderr.count("\n") == 1
     assert not out.exists()
+
+
+def test_tau_exec_moves_the_student_gate_to_another_operating_point(checkpoints, tmp_path):
+    """A higher execution threshold opens the gate on fewer agent-steps of the same
+    episodes (g = 1[g_hat > tau], Eq. 21), and tau = 1 never (g_hat <= 1)."""
+    rates = []
+    for tau in (0.0, 0.5, 1.0):
+        s = G.main([f"checkpoint={checkpoints['ucmar']}", f"tau_exec={tau}", "episodes=2",
+                    "num_envs=2", "actions=sampled", "modes=own", f"out={tmp_path / str(tau)}"])
+        rates.append(s["summary"]["sampled"]["rate"])
+    assert rates[0] >= rates[1] >= rates[2] == 0.0 and rates[0] > 0.0
+    with pytest.raises(ConfigError, match=r"tau_exec=1.5 is not valid"):
+        G.main([f"checkpoint={checkpoints['ucmar']}", "tau_exec=1.5", f"out={tmp_path / 'x'}"])

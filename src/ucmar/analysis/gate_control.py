@@ -2,7 +2,7 @@
 
     python -m ucmar.analysis.gate_control checkpoint=runs/RUN/checkpoint.pt
         [episodes=32] [num_envs=8] [seed=<the checkpoint's eval.seed>]
-        [actions=sampled,greedy] [modes=own,random,open] [temperature=1.0]
+        [actions=sampled,greedy] [modes=own,random,open] [temperature=1.0] [tau_exec=0.7]
         [num_agents=N] [env.KEY=VALUE ...] [out=<run_dir>/gate_control/<env>]
         [num_threads=1]
     python -m ucmar.analysis.gate_control checkpoint=... benchmark=EXPERIMENT.yaml
@@ -153,8 +153,8 @@ class ControlRun:
 def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps=None,
             benchmark_pad: bool = False, episodes: int | None = None, num_envs: int = 8,
             seed: int | None = None, temperature: float = EvalConfig.temperature,
-            num_agents: int | None = None, env: dict[str, object] | None = None
-            ) -> ControlRun:
+            num_agents: int | None = None, env: dict[str, object] | None = None,
+            tau_exec: float | None = None) -> ControlRun:
     """Load and check everything before any episode runs (see the module docstring);
     raises :class:`~ucmar.config.ConfigError`,
     :class:`~ucmar.training.checkpoint.CheckpointError` or
@@ -182,6 +182,16 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
         ckpt, trained, env_cfg, policy = load_for_evaluation(
             checkpoint, env_overrides(env_cfg, env), episodes=episodes, num_envs=num_envs,
             seed=seed, temperature=temperature)
+    if tau_exec is not None:  # another operating point of the student gate (Eq. 21)
+        gate = policy.parts.gate
+        if not hasattr(gate, "execution_threshold"):
+            raise ConfigError(f"tau_exec={tau_exec!r} needs a checkpoint whose gate is the "
+                              f"student gate (comm.gate='student'); this one's is "
+                              f"{trained.comm.gate!r}")
+        if not 0.0 <= tau_exec <= 1.0:
+            raise ConfigError(f"tau_exec={tau_exec!r} is not valid; expected null or a number "
+                              "in [0, 1]")
+        gate.execution_threshold = float(tau_exec)
     spec = None
     if benchmark is not None:
         spec = load_benchmark(benchmark, benchmark_agents, benchmark_maps)
@@ -353,6 +363,8 @@ def main(argv=None) -> dict:
     p.add_argument("--modes", type=csv_list, default=list(MODES),
                    help=f"a subset of {','.join(MODES)} holding own")
     p.add_argument("--temperature", type=float, default=EvalConfig.temperature)
+    p.add_argument("--tau_exec", type=float, default=None,
+                   help="the student gate's execution threshold (default: the checkpoint's)")
     p.add_argument("--out", default=None, help="default: <run_dir>/gate_control/<env>")
     p.add_argument("--num_threads", type=int, default=None)
     args = parse_args(p, [a for a in argv if not a.startswith("env.")])
@@ -363,7 +375,7 @@ def main(argv=None) -> dict:
                   benchmark_agents=args.benchmark_agents, benchmark_maps=args.benchmark_maps,
                   benchmark_pad=args.benchmark_pad, episodes=args.episodes,
                   num_envs=args.num_envs, seed=args.seed, temperature=args.temperature,
-                  num_agents=args.num_agents, env=env)
+                  num_agents=args.num_agents, env=env, tau_exec=args.tau_exec)
     result = gate_control(run, actions=actions, modes=modes)
     out = Path(args.out) if args.out else default_out(run)
     saved = write(out, run, result, argv)
