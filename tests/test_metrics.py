@@ -74,3 +74,17 @@ def test_paired_difference_hand_cases():
     assert paired_difference([1.0, 2.0], [0.5, 1.5])[3] == "n/a"  # no spread
     with pytest.raises(ValueError):
         paired_difference([1.0, 2.0], [1.0])
+
+
+def test_the_seed_and_map_bootstrap_covers_both_levels():
+    from ucmar.metrics import seed_map_bootstrap
+
+    # identical values everywhere: a zero-width interval at that value
+    assert seed_map_bootstrap([[0.5] * 8, [0.5] * 8]) == (0.5, 0.5, 0.5)
+    # the mean is the mean of the seeds' means, not of the pooled values
+    mean, low, high = seed_map_bootstrap([[1.0, 1.0], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    assert mean == 0.5 and low == 0.0 and high == 1.0  # two seeds that disagree fully
+    # seeds that agree on their mean but vary across maps: the interval reflects the maps
+    wide = seed_map_bootstrap([[0.0, 1.0] * 16] * 3, resamples=2000)
+    assert wide[0] == 0.5 and 0.3 < wide[1] < 0.45 and 0.55 < wide[2] < 0.7
+    assert all(math.isnan(v) for v in seed_map_bootstrap([]))  # no data

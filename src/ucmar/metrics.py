@@ -172,6 +172,30 @@ def paired_difference(values, baseline, confidence: float = 0.95
     return mean, low, high, "yes" if low > 0 or high < 0 else "no"
 
 
+def seed_map_bootstrap(groups, confidence: float = 0.95, resamples: int = 4000,
+                       seed: int = 0) -> tuple[float, float, float]:
+    """Mean and a percentile interval that covers training seeds *and* instances: each
+    resample draws the seeds with replacement, then, within each drawn seed, its instances
+    (maps) with replacement, and takes the mean of the seeds' means. ``groups``: one
+    sequence of per-instance values (or paired differences) per training seed. The mean
+    returned is the mean of the seeds' means. One seed: the bootstrap over its instances
+    alone."""
+    arrays = [np.asarray(g, dtype=np.float64).reshape(-1) for g in groups]
+    arrays = [a for a in arrays if a.size]
+    if not arrays:
+        return (math.nan, math.nan, math.nan)
+    mean = float(np.mean([a.mean() for a in arrays]))
+    rng = np.random.default_rng(seed)
+    stats = np.empty(resamples)
+    for r in range(resamples):
+        picked = rng.integers(0, len(arrays), len(arrays)) if len(arrays) > 1 else [0]
+        stats[r] = np.mean([arrays[i][rng.integers(0, arrays[i].size, arrays[i].size)].mean()
+                            for i in picked])
+    tail = (1.0 - confidence) / 2.0
+    low, high = np.quantile(stats, [tail, 1.0 - tail])
+    return (mean, float(low), float(high))
+
+
 POGEMA_METRICS = ("ISR", "CSR", "SoC", "makespan")
 POGEMA_METRIC_BOUNDS = {"ISR": (0.0, 1.0), "CSR": (0.0, 1.0), "SoC": (0.0, math.inf),
                         "makespan": (0.0, math.inf)}

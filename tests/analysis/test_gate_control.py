@@ -130,13 +130,20 @@ def write_benchmark(folder):
 def test_a_benchmark_file_scores_isr_and_csr_per_instance(checkpoints, tmp_path):
     path = write_benchmark(tmp_path / "bench")
     s = G.main([f"checkpoint={checkpoints['always']}", f"benchmark={path}", "num_envs=4",
-                "actions=sampled", f"out={tmp_path / 'out'}"])
+                "benchmark_agents=3", "actions=sampled", f"out={tmp_path / 'out'}"])
     modes = by_mode(s["rows"], "sampled")
-    assert len(modes["own"]) == 2 * 2 * 2  # maps x agent counts x seeds
+    assert len(modes["own"]) == 2 * 2  # maps x seeds, at 3 agents
     assert {"ISR", "CSR", "map_name", "num_agents", "seed"} <= set(modes["own"][0])
     assert [strip(r) for r in modes["own"]] == [strip(r) for r in modes["random"]]
     assert set(s["summary"]["sampled"]["differences"]["own-open"]) == set(G.BENCHMARK_METRICS)
     assert s["benchmark"]["map_names"] == ["room", "open"]
+    # several agent counts: the own gate's rate differs by count, so no random gate then
+    with pytest.raises(ConfigError, match=r"benchmark_agents=\[2, 3\] holds several agent counts"):
+        G.main([f"checkpoint={checkpoints['always']}", f"benchmark={path}",
+                f"out={tmp_path / 'never'}"])
+    both = G.main([f"checkpoint={checkpoints['always']}", f"benchmark={path}", "num_envs=4",
+                   "modes=own,open", "actions=sampled", f"out={tmp_path / 'both'}"])
+    assert len(by_mode(both["rows"], "sampled")["own"]) == 2 * 2 * 2  # x agent counts
 
 
 @pytest.mark.parametrize("argument, message", [
@@ -180,3 +187,33 @@ def test_tau_exec_moves_the_student_gate_to_another_operating_point(checkpoints,
     assert rates[0] >= rates[1] >= rates[2] == 0.0 and rates[0] > 0.0
     with pytest.raises(ConfigError, match=r"tau_exec=1.5 is not valid"):
         G.main([f"checkpoint={checkpoints['ucmar']}", "tau_exec=1.5", f"out={tmp_path / 'x'}"])
+
+
+def test_seeds_are_summarised_with_paired_differences_per_agent_count(tmp_path):
+    """Two seeds, two instances each at 32 agents: own CSR 1, 1 / 1, 0; random 0, 1 / 0, 0;
+    so own - random is +1, 0 (seed 0) and +1, 0 (seed 1): mean 0.5."""
+    from ucmar.analysis import gate_control_seeds as S
+
+    def write(folder, own, random):
+        folder.mkdir()
+        with open(folder / G.EPISODES_CSV, "w", newline="") as fh:
+            w = csv.DictWriter(fh, ["actions", "mode", "episode", "map_name", "num_agents",
+                                    "seed", "ISR", "CSR", "gate_rate",
+                                    "messages_per_agent_step"])
+            w.writeheader()
+            for mode, values in (("own", own), ("random", random)):
+                for j, v in enumerate(values):
+                    w.writerow({"actions": "sampled", "mode": mode, "episode": j,
+                                "map_name": f"m{j}", "num_agents": 32, "seed": 0, "ISR": v,
+                                "CSR": v, "gate_rate": 0.5, "messages_per_agent_step": 1.0})
+
+    write(tmp_path / "s0", [1.0, 1.0], [0.0, 1.0])
+    write(tmp_path / "s1", [1.0, 0.0], [0.0, 0.0])
+    rows = S.summarise([S.read_seed(tmp_path / "s0"), S.read_seed(tmp_path / "s1")])
+    csr = next(r for r in rows if r["metric"] == "CSR")
+    assert (csr["agents"], csr["seeds"], csr["instances"]) == (32, 2, 2)
+    assert csr["own"][0] == 0.75 and csr["random"][0] == 0.25 and csr["own-random"][0] == 0.5
+    assert "own-open" not in csr  # no open mode was run
+    assert "| sampled | 32 | CSR | 0.750" in S.markdown(rows)
+    with pytest.raises(ValueError, match="holds no gate_control_episodes.csv"):
+        S.read_seed(tmp_path / "missing")

@@ -154,7 +154,7 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
             benchmark_pad: bool = False, episodes: int | None = None, num_envs: int = 8,
             seed: int | None = None, temperature: float = EvalConfig.temperature,
             num_agents: int | None = None, env: dict[str, object] | None = None,
-            tau_exec: float | None = None) -> ControlRun:
+            tau_exec: float | None = None, modes=None) -> ControlRun:
     """Load and check everything before any episode runs (see the module docstring);
     raises :class:`~ucmar.config.ConfigError`,
     :class:`~ucmar.training.checkpoint.CheckpointError` or
@@ -200,6 +200,10 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
             raise BenchmarkFileError(
                 f"{spec.path} asks for obs_radius={spec.obs_radius} but checkpoint "
                 f"{str(checkpoint)!r} reads observations of radius {radius}")
+    if spec is not None and len(spec.num_agents) > 1 and "random" in (modes or MODES):
+        raise ConfigError(f"benchmark_agents={spec.num_agents} holds several agent counts: the "
+                          "random gate matches the own gate's rate, which differs by count; "
+                          "give one count per call (benchmark_agents=32)")
     return ControlRun(Path(checkpoint), trained, policy, env_cfg, episodes, num_envs,
                       trained.eval.seed if seed is None else seed, temperature, spec,
                       bool(benchmark_pad), ckpt.get("iteration"))
@@ -375,7 +379,7 @@ def main(argv=None) -> dict:
                   benchmark_agents=args.benchmark_agents, benchmark_maps=args.benchmark_maps,
                   benchmark_pad=args.benchmark_pad, episodes=args.episodes,
                   num_envs=args.num_envs, seed=args.seed, temperature=args.temperature,
-                  num_agents=args.num_agents, env=env, tau_exec=args.tau_exec)
+                  num_agents=args.num_agents, env=env, tau_exec=args.tau_exec, modes=modes)
     result = gate_control(run, actions=actions, modes=modes)
     out = Path(args.out) if args.out else default_out(run)
     saved = write(out, run, result, argv)
