@@ -1,4 +1,4 @@
-"""nox sessions: tests, lint, demo (the main job), bench (the benchmark scripts)."""
+"""nox sessions: tests, lint, demo (the main job), bench (the performance benchmarks)."""
 
 import nox
 
@@ -25,9 +25,17 @@ def demo(session):
     session.run("python", "-m", "ucmar.run", *session.posargs)
 
 
+BENCHMARKS = ("env_throughput.py", "actor_forward.py", "attention_paths.py",
+              "value_estimator.py", "inactive_agents.py", "bptt_update_time.py",
+              "train_throughput.py", "threads_precision.py", "run_outputs.py",
+              "device_check.py")
+
+
 @nox.session(python=PYTHON)
 def bench(session):
-    """Every benchmark script, each printing its table."""
+    """Every performance script of benchmarks/ at its default size, each printing its table
+    (device_check.py says "not run" without a CUDA device). ``nox -s bench -- NAME.py ...``
+    runs only those; tests/test_benchmarks.py runs each at its smallest settings."""
     session.install("-e", ".")
-    for script in ("env_throughput.py", "actor_forward.py", "train_throughput.py"):
-        session.run("python", f"benchmarks/{script}", *session.posargs)
+    for script in session.posargs or BENCHMARKS:
+        session.run("python", f"benchmarks/{script}")

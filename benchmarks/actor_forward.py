@@ -148,7 +148,7 @@ def print_table(title: str, rows: list[dict]) -> None:
             print(f"{name}: per-agent time N=256 / N=8 = {growth:.2f}x, memory {mem:.2f}x")
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--agents", type=int, nargs="+", default=[8, 64, 256, 1024])
     parser.add_argument("--layout", choices=["env1", "fixed", "both"], default="both")
@@ -156,7 +156,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     print(

@@ -60,7 +60,7 @@ def time_call(fn, z, repeats: int, calls: int) -> float:
     return best * 1e3
 
 
-def main() -> None:
+def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[8, 32, 64, 128, 256, 1024])
     p.add_argument("--agents", type=int, default=8192, help="total agents per call")
@@ -68,7 +68,7 @@ def main() -> None:
     p.add_argument("--d", type=int, default=64)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--calls", type=int, default=5)
-    a = p.parse_args()
+    a = p.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
     m = AttentionMessenger(d=a.d)

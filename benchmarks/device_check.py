@@ -142,10 +142,10 @@ def throughput_table(device: str) -> None:
                   f"{rates[device] / rates['cpu']:.2f} |", flush=True)
 
 
-def main() -> int:
+def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cuda")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if not torch.cuda.is_available():
         print("no CUDA device; not run")
         return 0

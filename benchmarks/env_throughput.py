@@ -81,13 +81,13 @@ def measure(fn, *args):
     return rate, peak / 2**20
 
 
-def main():
+def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=2.0)
     parser.add_argument("--agents", type=int, nargs="+", default=[8, 16, 32, 64])
     parser.add_argument("--sizes", type=int, nargs="+", default=[16, 32])
     parser.add_argument("--repeats", type=int, default=2)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
     runners = {
         "raw": lambda n, s: bench_raw(n, s, args.seconds),

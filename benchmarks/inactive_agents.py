@@ -66,13 +66,13 @@ def update_epoch(loss_fn, minibatches, clock) -> tuple[float, torch.Tensor]:
     return seconds, torch.cat([*terms, *grads])
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", help="a run's checkpoint.pt (default: untrained)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--clock", choices=("wall", "cpu"), default="wall")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     clock = time.process_time if args.clock == "cpu" else time.perf_counter
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)

@@ -22,12 +22,12 @@ from ucmar.integrations.run_outputs import animate_policy
 from ucmar.strategies import build_policy, comm_preset
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--strategy", default="ucmar")
     parser.add_argument("--agents", type=int, default=8)
     parser.add_argument("--threads", type=int, default=1)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     env_cfg = EnvConfig(num_agents=args.agents)
     policy = build_policy(comm_preset(args.strategy), ModelConfig(), 2 * env_cfg.obs_radius + 1)

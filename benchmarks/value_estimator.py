@@ -9,9 +9,7 @@ call of ``OnePassGAE``) over ``--repeats`` calls, in two cases:
 - ``full``: the same rollout without ``state_value`` (as the bare actor collects it), so
   the trunk and critic run over every step too (the estimator before issue 13).
 
-and the largest difference between the two cases' advantages and value targets. Run it
-against another checkout with ``PYTHONPATH=<checkout>/src`` to compare (a checkout without
-``collection_policy`` times its own estimator on a rollout of the bare actor).
+and the largest difference between the two cases' advantages and value targets.
 
     python benchmarks/value_estimator.py --repeats 20 [--clock cpu]
 """
@@ -44,12 +42,12 @@ def time_gae(rollout, policy, cfg, repeats: int, clock) -> tuple[list[float], ob
     return times[2:], batch
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                         help="time by the wall clock or by this process's CPU time")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     clock = time.process_time if args.clock == "cpu" else time.perf_counter
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -57,12 +55,10 @@ def main() -> None:
     env = make_env_from_config(cfg.env, num_envs=cfg.algo.num_envs, seed=0, split="train")
     policy = build_policy(cfg.comm, cfg.model, env.core.observation_side,
                           env.core.observation_channels)
-    collect = getattr(policy, "collection_policy", lambda: policy.actor)()
+    collect = policy.collection_policy()
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         rollout = env.rollout(cfg.algo.rollout_steps, collect, break_when_any_done=False)
-    cases = {"full": rollout.exclude(keys.STATE_VALUE)}
-    if keys.STATE_VALUE in rollout.keys(True):
-        cases = {"reuse": rollout, **cases}
+    cases = {"reuse": rollout, "full": rollout.exclude(keys.STATE_VALUE)}
     print(f"rollout {tuple(rollout.shape)} x {cfg.env.num_agents} agents, comm={cfg.comm.name}, "
           f"{int(rollout.get(('next', 'done')).sum())} episode ends; {args.clock} clock")
     results = {}
@@ -70,10 +66,9 @@ def main() -> None:
         times, results[name] = time_gae(data, policy, cfg, args.repeats, clock)
         print(f"  {name:>5}: GAE median {1e3 * statistics.median(times):.1f} ms, "
               f"min {1e3 * min(times):.1f} ms over {len(times)} calls")
-    if len(results) == 2:
-        for key in (keys.ADVANTAGE, keys.VALUE_TARGET):
-            diff = (results["reuse"].get(key) - results["full"].get(key)).abs().max()
-            print(f"  reuse vs full, max |difference| of {key[-1]}: {float(diff):.2e}")
+    for key in (keys.ADVANTAGE, keys.VALUE_TARGET):
+        diff = (results["reuse"].get(key) - results["full"].get(key)).abs().max()
+        print(f"  reuse vs full, max |difference| of {key[-1]}: {float(diff):.2e}")
 
 
 if __name__ == "__main__":

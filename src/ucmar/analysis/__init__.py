@@ -13,6 +13,19 @@ Each writes a PNG, a CSV and a markdown table into ``out`` (default
     python -m ucmar.analysis.gate_control checkpoint=C  # own gate vs a random gate at its
                                                         # rate vs all open, paired
 
+and some print their tables only (arguments ``key=value``; ``runs=`` may repeat, each a run
+folder or a glob)::
+
+    python -m ucmar.analysis.run_comparison       runs=GLOB baseline=L  # over seeds, paired
+    python -m ucmar.analysis.benchmark_comparison runs=GLOB baseline=L  # the same, benchmark files
+    python -m ucmar.analysis.gate_threshold       runs=GLOB  # success against tau_g
+    python -m ucmar.analysis.gate_persistence     runs=GLOB  # closed-gate run lengths
+    python -m ucmar.analysis.gate_precision       run=DIR    # gate vs the teacher's target
+    python -m ucmar.analysis.message_ablation     runs=GLOB  # messages on and off
+    python -m ucmar.analysis.message_path_init               # message path and gate at init
+    python -m ucmar.analysis.planner_reference    files=EXPERIMENT.yaml  # the planners
+    python -m ucmar.analysis.learning                        # train and evaluate seeds
+
 Shared pieces, one job per module: :mod:`~ucmar.analysis.runs`
 (finding and reading run directories), :mod:`~ucmar.analysis.methods` (method ids, labels,
 styles), :mod:`~ucmar.analysis.aggregate` (seed aggregation),

@@ -14,7 +14,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from ucmar.analysis.runs import Run
-from ucmar.metrics import METRICS, mean_and_interval
+from ucmar.metrics import METRICS, mean_and_interval, paired_difference
 from ucmar.run_files import is_finite
 
 finite = is_finite  # the one is-finite test (ucmar.run_files), under its analysis name
@@ -108,3 +108,19 @@ def aggregate_rows(rows_by_seed: dict, metrics: Sequence[str]) -> dict[str, Agg]
         means, used = seed_means(rows_by_seed, m)
         out[m] = aggregate_seed_values(means, m, used)
     return out
+
+
+def paired_cells(seeds: dict, base: dict, metrics: Sequence[str],
+                 sep: str = " | ") -> tuple[int, list[str]]:
+    """Seed-paired differences of a policy against a baseline, ``{seed: {metric: value}}``
+    each: the number of seeds both have, and per metric ``"+d [+lo, +hi]<sep>excludes-0"``
+    (:func:`ucmar.metrics.paired_difference` over those seeds); ``(0, [])`` with none."""
+    common = sorted(set(seeds) & set(base))
+    if not common:
+        return 0, []
+    cells = []
+    for metric in metrics:
+        mean, low, high, excl = paired_difference(
+            [seeds[k][metric] for k in common], [base[k][metric] for k in common])
+        cells.append(f"{mean:+.3f} [{low:+.3f}, {high:+.3f}]{sep}{excl}")
+    return len(common), cells

@@ -3,7 +3,7 @@
 # collisions): benchmark_mazes maps (ucmar.envs.maps.benchmark_ranges), 16 agents while
 # training (the shared policy runs at any count: evaluate at 8-64). Behaviour cloning of
 # LaCAM (algo.imitation.expert=lacam, beyond the paper): LaCAM solves every 16-agent maze
-# instance measured and half of the 32-agent ones (benchmarks/planner_reference.py), so 16
+# instance measured and half of the 32-agent ones (python -m ucmar.analysis.planner_reference), so 16
 # agents is where it gives whole solved episodes within the budget. The rest as
 # pogema_benchmark_random: guidance channels, sender offsets, every agent in the radius.
 defaults:

@@ -1,7 +1,8 @@
-"""The message path and the gate at initialisation, old behaviour against new.
+"""The message path and the gate at initialisation, for each gate mode and message init.
 
-For each setting (``--settings``, ``gate_mode/message_init``) and seed, a fresh ucmar
-policy (the default config) collects one rollout (``--envs`` x ``--steps``, Random 12x12,
+For each setting (``settings``, ``gate_mode/message_init``: ``comm.gate_mode`` and
+``comm.message_init``; ``soft`` and ``default`` are the behaviour before issue 12) and seed, a fresh ucmar
+policy (the default config) collects one rollout (``envs`` x ``steps``, Random 12x12,
 8 agents, ``ExplorationType.RANDOM`` as the collector does) and prints:
 
 - ``rel``: median ``|Fuse(z, Msg) - z| / |z|`` and ``kl``: mean ``KL(pi_full || pi_obs)``
@@ -16,24 +17,29 @@ policy (the default config) collects one rollout (``--envs`` x ``--steps``, Rand
   ``|g_total - g_gate|``: the norm of the whole objective's gradient with and without the
   gate term (the loop clips the total at ``algo.max_grad_norm = 0.5``).
 
-    python benchmarks/message_path_init.py
-    python benchmarks/message_path_init.py --seeds 0 1 2 --settings straight_through/orthogonal
+    python -m ucmar.analysis.message_path_init
+    python -m ucmar.analysis.message_path_init seeds=0,1,2 settings=straight_through/orthogonal \
+        [envs=8] [steps=32]
 """
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
 
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
-from ucmar.config import ExperimentConfig
+from ucmar.analysis.cli import csv_list, int_list, parse_args, plain_parser
+from ucmar.config import CHOICES, ExperimentConfig
 from ucmar.envs.factory import make_env_from_config
 from ucmar.losses import UcmarLoss
 from ucmar.losses.teacher import message_statistics
 from ucmar.strategies import build_policy
+
+NAME = "message_path_init"
+SETTINGS = ("soft/default", "straight_through/default", "soft/orthogonal",
+            "straight_through/orthogonal")
 
 
 def grad_norm(loss: torch.Tensor, params: list[torch.nn.Parameter]) -> float:
@@ -79,21 +85,40 @@ def measure(gate_mode: str, message_init: str, seed: int, envs: int, steps: int)
             f"  |g_total| {g_all:.3f}  |g_total - g_gate| {g_rest:.3f}")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--settings", nargs="+",
-                        default=["soft/default", "straight_through/default",
-                                 "soft/orthogonal", "straight_through/orthogonal"])
+def check_setting(setting: str) -> tuple[str, str]:
+    """``(gate_mode, message_init)`` of ``gate_mode/message_init``; ``ValueError`` naming
+    the valid values otherwise."""
+    gate_mode, sep, message_init = setting.partition("/")
+    modes, inits = CHOICES["comm.gate_mode"], CHOICES["comm.message_init"]
+    if not sep or gate_mode not in modes or message_init not in inits:
+        raise ValueError(f"settings={setting!r} is not valid; expected GATE_MODE/MESSAGE_INIT "
+                         f"with GATE_MODE one of {', '.join(modes)} and MESSAGE_INIT one of "
+                         f"{', '.join(inits)}")
+    return gate_mode, message_init
+
+
+def main(argv=None) -> None:
+    parser = plain_parser(NAME, __doc__)
+    parser.add_argument("--seeds", type=int_list, default=[0, 1, 2])
+    parser.add_argument("--settings", type=csv_list, default=list(SETTINGS),
+                        help="gate_mode/message_init pairs, comma-separated")
     parser.add_argument("--envs", type=int, default=8)
     parser.add_argument("--steps", type=int, default=32)
-    args = parser.parse_args()
+    args = parse_args(parser, argv)
+    try:
+        settings = [check_setting(s) for s in args.settings]
+    except ValueError as exc:
+        parser.error(str(exc))
+    for key in ("envs", "steps"):
+        if getattr(args, key) < 1:
+            parser.error(f"{key}={getattr(args, key)!r} is not valid; expected an integer >= 1")
     torch.set_num_threads(1)
-    for setting in args.settings:
-        gate_mode, message_init = setting.split("/")
+    for gate_mode, message_init in settings:
         for seed in args.seeds:
             print(measure(gate_mode, message_init, seed, args.envs, args.steps), flush=True)
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument

@@ -10,33 +10,35 @@ ignores them does not. Prints SR and ES both ways and the difference, paired by 
 count and ``eval.num_envs`` (the defaults) and its ``algo.precision``, "on" repeats the
 run's ``results.json``.
 
-    python benchmarks/message_ablation.py --runs runs/gv_always_s* [--episodes 64] \
-        [--temperature 1.0]
+    python -m ucmar.analysis.message_ablation runs='runs/gv_always_s*' [episodes=64] \
+        [temperature=1.0] [held=closed] [num_envs=N] [num_threads=1]
 
-``--temperature T`` samples both ways from ``softmax(logits / T)`` (T > 1: more random
-actions), to see how much of a difference is the policy's randomness. ``--held open``
+``temperature=T`` samples both ways from ``softmax(logits / T)`` (T > 1: more random
+actions), to see how much of a difference is the policy's randomness. ``held=open``
 holds every active receiver's gate open instead (``gate_weight = 1``: every message fused,
 the always-on execution of a gated policy), to see whether a learned gate closes on
 messages the policy would act on well.
 
-    python benchmarks/message_ablation.py --runs runs/learn/wh100k_ucmarrel_s* --held open
+    python -m ucmar.analysis.message_ablation runs='runs/learn/wh100k_ucmarrel_s*' held=open
 """
 
 from __future__ import annotations
 
-import argparse
 from contextlib import contextmanager
 from pathlib import Path
 
 import torch
 
 from ucmar import keys
+from ucmar.analysis.cli import checkpoint_folders, parse_args, plain_parser
 from ucmar.checkpoint_evaluation import load_for_evaluation
 from ucmar.compute import resolve_precision
 from ucmar.evaluation import evaluate_policy
 from ucmar.metrics import paired_difference
 from ucmar.training.checkpoint import CHECKPOINT_NAME
 
+NAME = "message_ablation"
+HELD = ("closed", "open")
 SHOWN = ("success_rate", "episode_success")
 
 
@@ -82,22 +84,34 @@ def ablate(run: Path, episodes: int, num_envs: int | None = None, t: float = 1.0
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", nargs="+", required=True, type=Path)
+    parser = plain_parser(NAME, __doc__)
+    parser.add_argument("--runs", action="extend", nargs="+", required=True,
+                        help="run folder(s) or glob(s), each holding checkpoint.pt")
     parser.add_argument("--episodes", type=int, default=64)
-    parser.add_argument("--num-envs", type=int, default=None,
+    parser.add_argument("--num_envs", "--num-envs", type=int, default=None,
                         help="instances stepped together (default: the run's eval.num_envs)")
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--num_threads", "--threads", dest="threads", type=int, default=1)
     parser.add_argument("--temperature", type=float, default=1.0)
-    parser.add_argument("--held", choices=("closed", "open"), default="closed",
-                        help="the 'off' evaluation: every gate held closed, or held open")
-    args = parser.parse_args(argv)
+    parser.add_argument("--held", default="closed",
+                        help="the 'off' evaluation: every gate held closed, or held open "
+                             f"(one of {', '.join(HELD)})")
+    args = parse_args(parser, argv)
+    if args.held not in HELD:
+        parser.error(f"held={args.held!r} is not valid; expected one of {', '.join(HELD)}")
+    if args.episodes < 1:
+        parser.error(f"episodes={args.episodes!r} is not valid; expected an integer >= 1")
+    if not args.temperature > 0:
+        parser.error(f"temperature={args.temperature!r} is not valid; expected a number > 0")
+    try:
+        runs = checkpoint_folders(args.runs, CHECKPOINT_NAME)
+    except ValueError as exc:
+        parser.error(str(exc))
     held = "off" if args.held == "closed" else "open"
     torch.set_num_threads(args.threads)
     header = ["run"] + [f"{m} {w}" for m in SHOWN for w in ("on", held, f"{held} - on")]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
-    for run in args.runs:
+    for run in runs:
         res = ablate(run, args.episodes, args.num_envs, args.temperature, args.held)
         cells = [run.name]
         for m in SHOWN:
@@ -113,4 +127,6 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument

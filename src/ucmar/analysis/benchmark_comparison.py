@@ -1,13 +1,13 @@
 """Compare strategies over training seeds on POGEMA-benchmark results.
 
 Reads the ``benchmark_results.csv`` that ``python -m ucmar.evaluate checkpoint=C
-benchmark=FILE`` wrote for each run (``--runs`` folders named ``<label>_s<seed>_<set>``,
+benchmark=FILE`` wrote for each run (``runs=`` folders named ``<label>_s<seed>_<set>``,
 e.g. ``none_s0_random``; the label is the strategy or a name for a variant of it, such as
 ``gvnone`` for ``none`` with another observation), and prints, per map set and agent count:
 
 - each strategy's metrics: the mean over seeds of the per-seed mean over the file's
   instances, and a 95% Student-t interval over seeds (``ucmar.metrics.mean_and_interval``);
-- each strategy's difference to ``--baseline``, paired by training seed (seed ``s`` of both
+- each strategy's difference to ``baseline``, paired by training seed (seed ``s`` of both
   trained on the same instance schedule and is evaluated on the same maps): mean and 95%
   interval of the per-seed differences, and whether that interval excludes 0 (``n/a``
   with one seed, or when every seed gives the same difference: a zero-width interval).
@@ -15,24 +15,33 @@ e.g. ``none_s0_random``; the label is the strategy or a name for a variant of it
 A policy row of a results file other than the run's own strategy (the references, e.g.
 ``astar``) is reported once, from the first run that holds it.
 
-    python benchmarks/benchmark_comparison.py --runs benchres/*_random benchres/*_mazes
+    python -m ucmar.analysis.benchmark_comparison runs='benchres/*_random' \
+        runs='benchres/*_mazes' [baseline=none] [diff_metrics=ISR,CSR] [differences_only=true]
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import re
 from collections import defaultdict
 from pathlib import Path
 
-from seed_pairs import paired_cells
-
+from ucmar.analysis.aggregate import paired_cells
+from ucmar.analysis.cli import (
+    add_runs,
+    boolean,
+    check_choices,
+    csv_list,
+    parse_args,
+    plain_parser,
+    run_folders,
+)
 from ucmar.integrations.benchmark import BENCHMARK_SUMMARY
 from ucmar.metrics import POGEMA_METRIC_BOUNDS, mean_and_interval
 
-NAME = re.compile(r"(?P<strategy>.+)_s(?P<seed>\d+)_(?P<set>[a-z]+)$")
+NAME = "benchmark_comparison"
+RUN_NAME = re.compile(r"(?P<strategy>.+)_s(?P<seed>\d+)_(?P<set>[a-z]+)$")
 METRICS = ("ISR", "CSR", "SoC", "success_rate", "gate_rate")
 BOUNDS = {**POGEMA_METRIC_BOUNDS, "success_rate": (0.0, 1.0), "gate_rate": (0.0, 1.0)}
 
@@ -43,7 +52,7 @@ def per_seed_means(runs: list[Path]) -> tuple[dict, dict]:
     means: dict = defaultdict(dict)
     refs: dict = {}
     for run in runs:
-        m = NAME.match(run.name)
+        m = RUN_NAME.match(run.name)
         if m is None or not (run / "benchmark_results.csv").is_file():
             continue
         strategy, seed, map_set = m["strategy"], int(m["seed"]), m["set"]
@@ -96,14 +105,23 @@ def print_levels(map_set: str, counts, strategies, means: dict, refs: dict) -> N
                     cell(values.get(m, []), m) for m in METRICS) + " |")
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--runs", type=Path, nargs="+", required=True)
+def main(argv=None) -> tuple[dict, dict]:
+    """The command (see the module docstring); returns the per-seed means and the
+    references it printed."""
+    p = plain_parser(NAME, __doc__)
+    add_runs(p)
     p.add_argument("--baseline", default="none")
-    p.add_argument("--diff-metrics", nargs="+", default=["ISR", "CSR"])
-    p.add_argument("--differences-only", action="store_true", help="skip the levels tables")
-    a = p.parse_args()
-    means, refs = per_seed_means(a.runs)
+    p.add_argument("--diff_metrics", "--diff-metrics", type=csv_list, default=["ISR", "CSR"],
+                   help=f"a subset of {','.join(METRICS)}")
+    p.add_argument("--differences_only", "--differences-only", type=boolean, default=False,
+                   help="skip the levels tables")
+    a = parse_args(p, argv)
+    try:
+        check_choices("diff_metrics", a.diff_metrics, METRICS)
+        runs = run_folders(a.runs)
+    except ValueError as exc:
+        p.error(str(exc))
+    means, refs = per_seed_means(runs)
     sets = sorted({k[0] for k in means})
     for map_set in sets:
         counts = sorted({k[1] for k in means if k[0] == map_set})
@@ -123,7 +141,10 @@ def main() -> None:
                                                a.diff_metrics)
                 if n_common:
                     print(f"| {s} | {n} | {n_common} | " + " | ".join(parts) + " |")
+    return means, refs
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument

@@ -5,15 +5,15 @@ evaluation split (``split="eval"``: instances never seen in training) under
 ``ExplorationType.DETERMINISTIC`` (the executed, hard gate), and prints, over the active
 agents, the gate rate, the teacher target's positive rate and the gate's precision and
 recall against it (:func:`ucmar.losses.teacher.message_statistics`), for the run's own
-teacher target and for the ones named by ``--percentiles`` (``none``: ``1[dH > eps]``; a
+teacher target and for the ones named by ``percentiles`` (``none``: ``1[dH > eps]``; a
 percentile is taken over the informative agents of the whole rollout, not per minibatch).
 
-    python benchmarks/gate_precision.py runs/comm_new --envs 16 --steps 64
+    python -m ucmar.analysis.gate_precision run=runs/comm_new [envs=16] [steps=64] \
+        [percentiles=none,75]
 """
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
 from pathlib import Path
 
@@ -22,26 +22,54 @@ import yaml
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
+from ucmar.analysis.cli import csv_list, parse_args, plain_parser
 from ucmar.config import to_dataclass
 from ucmar.envs.factory import make_env_from_config
 from ucmar.losses.teacher import TeacherGateLoss, message_statistics
 from ucmar.strategies import build_policy
-from ucmar.training.checkpoint import load_checkpoint
+from ucmar.training.checkpoint import CHECKPOINT_NAME, load_checkpoint
+
+NAME = "gate_precision"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run_dir", type=Path)
+def check_percentiles(values: list[str]) -> list[str]:
+    """``values`` if each is ``none`` or a number in (0, 100); else ``ValueError``."""
+    for v in values:
+        try:
+            ok = v == "none" or 0.0 < float(v) < 100.0
+        except ValueError:
+            ok = False
+        if not ok:
+            raise ValueError(f"percentiles={v!r} is not valid; expected none or a number in "
+                             "(0, 100), comma-separated")
+    return values
+
+
+def main(argv=None) -> None:
+    parser = plain_parser(NAME, __doc__)
+    parser.add_argument("--run", "--run_dir", dest="run_dir", type=Path, required=True,
+                        help="a run directory (config.yaml, checkpoint.pt)")
     parser.add_argument("--envs", type=int, default=16)
     parser.add_argument("--steps", type=int, default=64)
-    parser.add_argument("--percentiles", nargs="*", default=["none", "75"])
-    args = parser.parse_args()
+    parser.add_argument("--percentiles", type=csv_list, default=["none", "75"],
+                        help="none (dH > eps) and/or percentiles of dH, comma-separated")
+    args = parse_args(parser, argv)
+    for name in ("config.yaml", CHECKPOINT_NAME):
+        if not (args.run_dir / name).is_file():
+            parser.error(f"run={str(args.run_dir)!r} is not valid: it holds no {name}")
+    for key in ("envs", "steps"):
+        if getattr(args, key) < 1:
+            parser.error(f"{key}={getattr(args, key)!r} is not valid; expected an integer >= 1")
+    try:
+        check_percentiles(args.percentiles)
+    except ValueError as exc:
+        parser.error(str(exc))
     torch.set_num_threads(1)
     cfg = to_dataclass(yaml.safe_load((args.run_dir / "config.yaml").read_text()))
     env = make_env_from_config(cfg.env, num_envs=args.envs, seed=cfg.eval.seed, split="eval")
     policy = build_policy(cfg.comm, cfg.model, env.core.observation_side,
                           env.core.observation_channels)
-    policy.load_state_dict(load_checkpoint(args.run_dir / "checkpoint.pt")["policy"])
+    policy.load_state_dict(load_checkpoint(args.run_dir / CHECKPOINT_NAME)["policy"])
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         batch = env.rollout(args.steps, policy.actor, break_when_any_done=False)
     active = batch.get(keys.ACTIVE)
@@ -65,4 +93,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument

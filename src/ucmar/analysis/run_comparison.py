@@ -1,34 +1,43 @@
 """Compare strategies over training seeds on the runs' own held-out evaluations.
 
 Reads the ``results.json`` that ``python -m ucmar.run`` wrote in each run folder
-(``--runs`` folders named ``<strategy>_s<seed>``, e.g. ``none_s0``, ``alwaysrel_s2``; the
-name before ``_s`` is the label), and prints:
+(``runs=`` folders named ``<strategy>_s<seed>``, e.g. ``none_s0``, ``alwaysrel_s2``; the
+name before ``_s`` is the label; a folder named otherwise, or without ``results.json``, is
+skipped), and prints:
 
 - each label's held-out metrics: the mean over seeds of the per-run means over the
   evaluation episodes, and a 95% Student-t interval over seeds
   (``ucmar.metrics.mean_and_interval``);
-- each label's difference to ``--baseline``, paired by training seed (seed ``s`` of every
+- each label's difference to ``baseline``, paired by training seed (seed ``s`` of every
   run trained on the same instance schedule and is evaluated on the same held-out
   instances): mean and 95% interval of the per-seed differences, and whether that interval
   excludes 0 (``ucmar.metrics.paired_difference``).
 
-    python benchmarks/run_comparison.py --runs runs/pbr/* --baseline none
+    python -m ucmar.analysis.run_comparison runs='runs/pbr/*' baseline=none
+        [diff_metrics=success_rate,episode_success]
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
 from collections import defaultdict
 from pathlib import Path
 
-from seed_pairs import paired_cells
-
+from ucmar.analysis.aggregate import paired_cells
+from ucmar.analysis.cli import (
+    add_runs,
+    check_choices,
+    csv_list,
+    parse_args,
+    plain_parser,
+    run_folders,
+)
 from ucmar.metrics import METRICS, mean_and_interval
 from ucmar.run_files import RESULTS_JSON
 
-NAME = re.compile(r"(?P<label>.+)_s(?P<seed>\d+)$")
+NAME = "run_comparison"
+RUN_NAME = re.compile(r"(?P<label>.+)_s(?P<seed>\d+)$")
 SHOWN = ("success_rate", "episode_success", "sum_of_costs", "gate_rate",
          "messages_per_agent_step")
 
@@ -37,7 +46,7 @@ def per_seed_means(runs: list[Path]) -> dict[str, dict[int, dict[str, float]]]:
     """``{label: {seed: {metric: mean over the run's held-out episodes}}}``."""
     table: dict = defaultdict(dict)
     for run in runs:
-        m = NAME.match(run.name)
+        m = RUN_NAME.match(run.name)
         if m is None or not (run / RESULTS_JSON).is_file():
             continue
         evaluation = json.loads((run / RESULTS_JSON).read_text())["eval"]
@@ -46,13 +55,21 @@ def per_seed_means(runs: list[Path]) -> dict[str, dict[int, dict[str, float]]]:
     return table
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--runs", type=Path, nargs="+", required=True)
+def main(argv=None) -> dict:
+    """The command (see the module docstring); returns the per-seed table it printed."""
+    p = plain_parser(NAME, __doc__)
+    add_runs(p)
     p.add_argument("--baseline", default="none")
-    p.add_argument("--diff-metrics", nargs="+", default=["success_rate", "episode_success"])
-    a = p.parse_args()
-    table = per_seed_means(a.runs)
+    p.add_argument("--diff_metrics", "--diff-metrics", type=csv_list,
+                   default=["success_rate", "episode_success"],
+                   help=f"a subset of {','.join(SHOWN)}")
+    a = parse_args(p, argv)
+    try:
+        check_choices("diff_metrics", a.diff_metrics, SHOWN)
+        runs = run_folders(a.runs)
+    except ValueError as exc:
+        p.error(str(exc))
+    table = per_seed_means(runs)
     print("| label | seeds | " + " | ".join(SHOWN) + " |")
     print("|---|---:|" + "---|" * len(SHOWN))
     for label, seeds in sorted(table.items()):
@@ -73,7 +90,10 @@ def main() -> None:
         n_common, parts = paired_cells(seeds, base, a.diff_metrics, sep=" ")
         if label != a.baseline and n_common:
             print(f"| {label} | {n_common} | " + " | ".join(parts) + " |")
+    return dict(table)
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument

@@ -11,22 +11,23 @@ gate drawn independently at each step at the same open rate ``r`` would give on 
 ``1 / r`` keeps an agent without messages for long stretches, as a gate that reads only
 the agent's own, slowly changing view may.
 
-    python benchmarks/gate_persistence.py --runs runs/learn/wh100k_ucmarrel_s* [--envs 16]
+    python -m ucmar.analysis.gate_persistence runs='runs/learn/wh100k_ucmarrel_s*' \
+        [envs=16] [steps=64] [num_threads=1]
 """
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
 import torch
 
 from ucmar import keys
+from ucmar.analysis.cli import checkpoint_folders, parse_args, plain_parser
 from ucmar.checkpoint_evaluation import load_for_evaluation
 from ucmar.compute import resolve_precision
 from ucmar.envs.factory import make_env_from_config
 from ucmar.execution import Execution
 from ucmar.training.checkpoint import CHECKPOINT_NAME
+
+NAME = "gate_persistence"
 
 
 def closed_runs(gate: torch.Tensor, informative: torch.Tensor) -> torch.Tensor:
@@ -43,16 +44,24 @@ def closed_runs(gate: torch.Tensor, informative: torch.Tensor) -> torch.Tensor:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", nargs="+", required=True, type=Path)
+    parser = plain_parser(NAME, __doc__)
+    parser.add_argument("--runs", action="extend", nargs="+", required=True,
+                        help="run folder(s) or glob(s), each holding checkpoint.pt")
     parser.add_argument("--envs", type=int, default=16)
     parser.add_argument("--steps", type=int, default=64)
-    parser.add_argument("--threads", type=int, default=1)
-    args = parser.parse_args(argv)
+    parser.add_argument("--num_threads", "--threads", dest="threads", type=int, default=1)
+    args = parse_args(parser, argv)
+    for key in ("envs", "steps"):
+        if getattr(args, key) < 1:
+            parser.error(f"{key}={getattr(args, key)!r} is not valid; expected an integer >= 1")
+    try:
+        runs = checkpoint_folders(args.runs, CHECKPOINT_NAME)
+    except ValueError as exc:
+        parser.error(str(exc))
     torch.set_num_threads(args.threads)
     print("| run | open rate | closed run mean | median | q90 | a coin's mean (1 / rate) |")
     print("|---|---|---|---|---|---|")
-    for run in args.runs:
+    for run in runs:
         _, trained, env_cfg, policy = load_for_evaluation(run / CHECKPOINT_NAME)
         policy.parts.encoder.set_compute(resolve_precision(trained.algo.precision).value)
         execution = Execution.of(policy, greedy=False)  # sampled actions, the executed gate
@@ -75,4 +84,6 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument

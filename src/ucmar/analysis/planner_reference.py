@@ -14,23 +14,25 @@ policies' local views. A plan the env does not carry out move for move is counte
         --agents 8 16 24 32 48 64
     python -m ucmar.integrations.benchmark_files --out bench/mazes --maps 32 \\
         --family benchmark_mazes --agents 8 16 24 32 48 64
-    python benchmarks/planner_reference.py bench/random/experiment.yaml \\
-        bench/mazes/experiment.yaml
+    python -m ucmar.analysis.planner_reference files=bench/random/experiment.yaml \\
+        files=bench/mazes/experiment.yaml [experts=prioritised,lacam,pibt] [agents=8,16] \\
+        [maps=8] [attempts=10]
 """
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 
+from ucmar.analysis.cli import check_choices, csv_list, int_list, parse_args, plain_parser
 from ucmar.config import EXPERTS
 from ucmar.envs.experts import plan_expert
 from ucmar.envs.pogema import PogemaBatch
 from ucmar.integrations.benchmark import benchmark_instances, load_benchmark
 from ucmar.metrics import pogema_metrics
 
+NAME = "planner_reference"
 METRICS = ("CSR", "ISR", "SoC", "makespan", "seconds", "refused")
 
 
@@ -57,21 +59,30 @@ def play(item, spec, expert: str, attempts: int) -> dict:
             "seconds": seconds, "refused": refused}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("benchmarks", nargs="+", help="POGEMA-benchmark experiment YAMLs")
-    parser.add_argument("--experts", nargs="+", default=list(EXPERTS), choices=EXPERTS)
-    parser.add_argument("--agents", nargs="+", type=int, default=None,
+def main(argv=None) -> None:
+    parser = plain_parser(NAME, __doc__)
+    parser.add_argument("--files", "--benchmarks", dest="benchmarks", action="extend",
+                        nargs="+", required=True,
+                        help="POGEMA-benchmark experiment YAMLs (files= may repeat)")
+    parser.add_argument("--experts", type=csv_list, default=list(EXPERTS),
+                        help=f"a subset of {','.join(EXPERTS)}")
+    parser.add_argument("--agents", type=int_list, default=None,
                         help="agent counts of the files' grids to run (default: all)")
     parser.add_argument("--maps", type=int, default=None, help="the first MAPS maps only")
     parser.add_argument("--attempts", type=int, default=10,
                         help="orders / searches / rollouts per instance (algo.imitation.attempts)")
-    args = parser.parse_args()
+    args = parse_args(parser, argv)
+    try:
+        check_choices("experts", args.experts, EXPERTS)
+        specs = {path: load_benchmark(path, agents=args.agents, maps=args.maps)
+                 for path in args.benchmarks}  # every file read and checked before any plan
+    except ValueError as exc:
+        parser.error(str(exc).splitlines()[0])
     start = time.perf_counter()
     print(f"{'file':28s} {'expert':11s} {'N':>3s} {'maps':>4s} "
           + " ".join(f"{m:>8s}" for m in METRICS))
     for path in args.benchmarks:
-        spec = load_benchmark(path, agents=args.agents, maps=args.maps)
+        spec = specs[path]
         items = benchmark_instances(spec)
         for n in spec.num_agents:
             for expert in args.experts:
@@ -86,4 +97,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument

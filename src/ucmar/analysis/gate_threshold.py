@@ -11,17 +11,17 @@ is worth traces a curve above the random gate's (``random`` at ``p``, a line of 
 runs) at the same rate. Prints one row per run and threshold, then the mean over runs with
 a 95% Student-t interval.
 
-    python benchmarks/gate_threshold.py --runs runs/learn/wh100k_ucmarrel_s* \
-        [--thresholds 0.3 0.4 0.5 0.6] [--episodes 64] [--seed S]
+    python -m ucmar.analysis.gate_threshold runs='runs/learn/wh100k_ucmarrel_s*' \
+        [thresholds=0.3,0.4,0.5,0.6] [episodes=64] [seed=S] [num_threads=1]
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import torch
 
+from ucmar.analysis.cli import checkpoint_folders, float_list, parse_args, plain_parser
 from ucmar.checkpoint_evaluation import load_for_evaluation
 from ucmar.compute import resolve_precision
 from ucmar.evaluation import evaluate_policy
@@ -29,6 +29,7 @@ from ucmar.metrics import mean_and_interval
 from ucmar.modules.gates import StudentGate
 from ucmar.training.checkpoint import CHECKPOINT_NAME
 
+NAME = "gate_threshold"
 SHOWN = ("gate_rate", "messages_per_agent_step", "success_rate", "episode_success")
 
 
@@ -38,7 +39,7 @@ def sweep(run: Path, thresholds: list[float], episodes: int,
     _, trained, env_cfg, policy = load_for_evaluation(run / CHECKPOINT_NAME, episodes=episodes)
     gate = policy.parts.gate
     if not isinstance(gate, StudentGate):
-        raise SystemExit(f"{run}: the gate is {type(gate).__name__}, not a student gate "
+        raise ValueError(f"{run}: the gate is {type(gate).__name__}, not a student gate "
                          "(comm.gate=student): it has no threshold to move")
     policy.parts.encoder.set_compute(resolve_precision(trained.algo.precision).value)  # as the run's own evaluation
     extra = {"core": policy.parts.core} if policy.parts.core is not None else {}
@@ -54,27 +55,37 @@ def sweep(run: Path, thresholds: list[float], episodes: int,
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", nargs="+", required=True, type=Path)
-    parser.add_argument("--thresholds", nargs="+", type=float, default=[0.3, 0.4, 0.5, 0.6])
+    parser = plain_parser(NAME, __doc__)
+    parser.add_argument("--runs", action="extend", nargs="+", required=True,
+                        help="run folder(s) or glob(s), each holding checkpoint.pt")
+    parser.add_argument("--thresholds", type=float_list, default=[0.3, 0.4, 0.5, 0.6],
+                        help="comma-separated, each in [0, 1]")
     parser.add_argument("--episodes", type=int, default=64)
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--num_threads", "--threads", dest="threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=None,
                         help="the eval split's seed (default: the run's eval.seed); choose a "
                              "threshold on another seed than the one it is reported on")
-    args = parser.parse_args(argv)
-    if any(not 0.0 <= tau <= 1.0 for tau in args.thresholds):
-        parser.error(f"--thresholds must lie in [0, 1], got {args.thresholds}")
+    args = parse_args(parser, argv)
+    bad = [tau for tau in args.thresholds if not 0.0 <= tau <= 1.0]
+    if bad or not args.thresholds:
+        parser.error(f"thresholds={bad[0] if bad else ''!r} is not valid; expected "
+                     "comma-separated numbers in [0, 1]")
+    if args.episodes < 1:
+        parser.error(f"episodes={args.episodes!r} is not valid; expected an integer >= 1")
+    try:
+        runs = checkpoint_folders(args.runs, CHECKPOINT_NAME)
+    except ValueError as exc:
+        parser.error(str(exc))
     torch.set_num_threads(args.threads)
     print("| run | tau_g | " + " | ".join(SHOWN) + " |")
     print("|" + "---|" * (len(SHOWN) + 2))
     rows = {tau: [] for tau in args.thresholds}
-    for run in args.runs:
+    for run in runs:
         for tau, values in sweep(run, args.thresholds, args.episodes, args.seed).items():
             rows[tau].append(values)
             print(f"| {run.name} | {tau:g} | "
                   + " | ".join(f"{values[m]:.3f}" for m in SHOWN) + " |", flush=True)
-    print(f"\nmean over {len(args.runs)} runs [95% interval]:\n")
+    print(f"\nmean over {len(runs)} runs [95% interval]:\n")
     print("| tau_g | " + " | ".join(SHOWN) + " |")
     print("|" + "---|" * (len(SHOWN) + 1))
     for tau, values in rows.items():
@@ -89,4 +100,6 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from ucmar.cli import command
+
+    command(main, bad_input=(ValueError,))  # one line and exit 2 for a bad argument
