@@ -29,6 +29,7 @@ from ucmar.config import EnvConfig
 from ucmar.envs.factory import make_env_from_config
 from ucmar.execution import OWN_GATE, Execution, GateOverride
 from ucmar.metrics import episode_metrics, summarize
+from ucmar.progress import PhaseProgress
 
 
 class UniformRandomPolicy(TensorDictModuleBase):
@@ -101,7 +102,8 @@ def first_episode_per_row(rollout: TensorDictBase) -> TensorDictBase:
 def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = 32, num_envs: int = 8,
                     seed: int = 0, num_agents: int | None = None, greedy: bool = False,
                     hard_gate=None, core=None, head=None, temperature: float = 1.0,
-                    gate_override: GateOverride = OWN_GATE) -> EvalResult:
+                    gate_override: GateOverride = OWN_GATE,
+                    progress: bool = False) -> EvalResult:
     """Run ``policy`` (any TensorDict module writing ``("agents", "action")``) on
     ``episodes`` held-out instances; ``num_agents`` overrides the trained agent count
     (zero-shot scaling). ``hard_gate`` is the student gate to switch to execution mode;
@@ -112,26 +114,29 @@ def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = 32, num_envs:
     execution = Execution(policy, gate=hard_gate, core=core, head=head, greedy=greedy,
                           temperature=temperature, gate_override=gate_override)
     return evaluate_execution(execution, env_cfg, episodes=episodes, num_envs=num_envs,
-                              seed=seed, num_agents=num_agents)
+                              seed=seed, num_agents=num_agents, progress=progress)
 
 
 def evaluate_execution(execution: Execution, env_cfg: EnvConfig, *, episodes: int = 32,
-                       num_envs: int = 8, seed: int = 0,
-                       num_agents: int | None = None) -> EvalResult:
+                       num_envs: int = 8, seed: int = 0, num_agents: int | None = None,
+                       progress: bool = False) -> EvalResult:
     """Run ``execution`` (:class:`~ucmar.execution.Execution`) on ``episodes`` held-out
     instances of ``env_cfg`` (round ``r`` seeded ``seed * 1_000_003 + r``, see the module
     docstring); ``num_agents`` overrides the env's agent count (zero-shot scaling). Torch's
     RNG is seeded with ``seed`` inside a fork, so sampled actions and gates repeat and the
-    caller's RNG is kept."""
+    caller's RNG is kept. ``progress``: an ``evaluation`` bar over the episodes."""
     num_envs = min(num_envs, episodes)
     env = execution.env(make_env_from_config(
         env_cfg, num_envs=num_envs, seed=0, split="eval", num_agents=num_agents))
     collected: dict[str, list[torch.Tensor]] = {}
-    with execution.running(seed) as actor:
+    with execution.running(seed) as actor, PhaseProgress(
+            "evaluation", episodes, unit="episode", enabled=progress) as bar:
         for r in range(math.ceil(episodes / num_envs)):
             env.set_seed(seed * 1_000_003 + r)
             rollout = env.rollout(env_cfg.max_steps, actor, break_when_any_done=False)
             for k, v in episode_metrics(first_episode_per_row(rollout)).items():
                 collected.setdefault(k, []).append(v)
+            done = torch.cat(collected["success_rate"])[:episodes]
+            bar.update(min(num_envs, episodes - r * num_envs), SR=float(done.mean()))
     per_episode = {k: torch.cat(v)[:episodes] for k, v in collected.items()}
     return EvalResult.from_episodes(per_episode)

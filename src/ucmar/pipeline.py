@@ -53,14 +53,15 @@ def run_experiment(cfg) -> dict:
     ev = cfg.eval
     execution = Execution.of(policy, greedy=ev.greedy, temperature=ev.temperature)
     results = {cfg.comm.name: evaluate_execution(
-        execution, cfg.env, episodes=ev.episodes, num_envs=ev.num_envs, seed=ev.seed)}
+        execution, cfg.env, episodes=ev.episodes, num_envs=ev.num_envs, seed=ev.seed,
+        progress=cfg.logger.progress)}
     if ev.references:
         results["uniform_random"] = evaluate_policy(UniformRandomPolicy(), cfg.env,
                                                     episodes=ev.episodes, num_envs=ev.num_envs,
                                                     seed=ev.seed)
         results["astar"] = evaluate_policy(AStarPolicy(cfg.env.obs_radius), cfg.env,
                                            episodes=ev.episodes, num_envs=ev.num_envs,
-                                           seed=ev.seed)
+                                           seed=ev.seed, progress=cfg.logger.progress)
     write_episodes_csv(run_dir / run_files.EVAL_EPISODES_CSV, results)
     export_actor(policy, run_dir / run_files.POLICY)
     summary = {

@@ -290,7 +290,8 @@ class PolicyToRun:
 def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_radius: int, *,
                   num_envs: int = 8, greedy: bool = False, seed: int = 0,
                   pad: bool = False, observation: str = EnvConfig.observation,
-                  temperature: float = EvalConfig.temperature) -> list[dict]:
+                  temperature: float = EvalConfig.temperature,
+                  progress: bool = False) -> list[dict]:
     """Every policy on every instance of ``spec``; one row per policy x instance with
     ``map_name, num_agents, seed``, POGEMA's metrics and the paper's (:data:`PAPER_COLUMNS`).
 
@@ -303,7 +304,9 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
     guidance channels, which ucmar's env computes from each map file's static grid).
     Sampled actions come from ``softmax(logits / temperature)`` of each policy's ``head``.
     Each policy runs as its :meth:`PolicyToRun.execution`, torch's RNG seeded with ``seed``
-    once for all its instances."""
+    once for all its instances. ``progress``: a ``benchmark`` bar over policies x instances."""
+    from ucmar.progress import PhaseProgress
+
     instances = benchmark_instances(spec)
     if pad:
         shape = tuple(max(item.instance.shape[i] for item in instances) for i in (0, 1))
@@ -313,6 +316,8 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
     for item in instances:
         groups.setdefault((item.instance.shape, item.num_agents), []).append(item)
     rows = []
+    bar = PhaseProgress("benchmark", len(policies) * len(instances), unit="instance",
+                        enabled=progress)
     for name, policy in policies.items():
         results: dict[int, dict] = {}
         execution = policy.execution(greedy, temperature)
@@ -321,10 +326,12 @@ def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_rad
                 for item, metrics in zip(items, _run_group(execution, actor, items, n, spec,
                                                            obs_radius, num_envs, observation)):
                     results[id(item)] = metrics
+                bar.update(len(items), policy=name, agents=n)
         for item in instances:
             rows.append({"policy": name, "map_name": item.map_name,
                          "num_agents": item.num_agents, "seed": item.seed,
                          **results[id(item)]})
+    bar.close()
     return rows
 
 
@@ -449,7 +456,8 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
         policies["uniform_random"] = PolicyToRun(UniformRandomPolicy())
         policies["astar"] = PolicyToRun(AStarPolicy(radius, seed=seed))
     rows = run_benchmark(policies, spec, radius, num_envs=num_envs, greedy=greedy, seed=seed,
-                         pad=pad, observation=trained.env.observation, temperature=temperature)
+                         pad=pad, observation=trained.env.observation, temperature=temperature,
+                         progress=True)
     summary = summarize_rows(rows)
     out = (Path(checkpoint).resolve().parent / "benchmark" / spec.path.stem
            if out is None else Path(out))
