@@ -412,7 +412,8 @@ def write_outputs(out: Path, rows: list[dict], summary: dict, meta: dict, *,
     run_files.write_json(out / BENCHMARK_SUMMARY,  # strict: NaN as null
                          {**meta, "summary": {p: {str(n): s for n, s in v.items()}
                                               for p, v in summary.items()}})
-    where = meta.get("benchmark", {}).get("path", "a benchmark file")
+    path = Path(str(meta.get("benchmark", {}).get("path", "benchmark file")))
+    where = f"{path.parent.name}/{path.name}" if path.parent.name else path.name
     plot_benchmark(summary, out / BENCHMARK_FIGURE, published=published,
                    title=f"{meta.get('strategy', 'policies')} on {where}")
 
