@@ -2,6 +2,8 @@
 
 from dataclasses import replace
 
+import torch
+
 from ucmar.config import (
     AlgoConfig,
     EnvConfig,
@@ -24,3 +26,26 @@ def tiny_config(run_dir, **sections) -> ExperimentConfig:
         run_dir=str(run_dir), checkpoint_every=2, num_threads=1,
     )
     return replace(cfg, **sections)
+
+
+def untrained_checkpoint(folder, strategy):
+    """``folder/checkpoint.pt`` (iteration 0) of :func:`tiny_config`'s ``strategy`` on a
+    4-agent 9x9 env, with actor weights drawn wide (N(0, 0.6)) so that gates and actions
+    vary with the view; returns the config. No training: for analyses of a checkpoint."""
+    from ucmar.config import as_dict, comm_preset
+    from ucmar.strategies import build_policy, observation_shape
+    from ucmar.training.checkpoint import save_checkpoint
+
+    cfg = tiny_config(folder)
+    cfg = replace(cfg, comm=comm_preset(strategy),
+                  env=replace(cfg.env, num_agents=4, size=9, max_steps=20),
+                  eval=replace(cfg.eval, episodes=4, num_envs=2))
+    torch.manual_seed(0)
+    in_channels, side = observation_shape(cfg.env)
+    policy = build_policy(cfg.comm, cfg.model, side, in_channels)
+    with torch.no_grad():
+        for p in policy.actor.parameters():
+            p.normal_(0.0, 0.6)
+    save_checkpoint(folder / "checkpoint.pt", policy=policy.state_dict(), config=as_dict(cfg),
+                    iteration=0)
+    return cfg

@@ -4,7 +4,6 @@ table, numbers that follow from the setting (a gate at threshold 0 is always ope
 never; a policy without messages loses nothing when its gates are held shut), and bad
 input refused in one line before any work."""
 
-from dataclasses import replace
 
 import pytest
 import torch
@@ -19,29 +18,16 @@ from ucmar.analysis import (
     message_path_init,
     planner_reference,
 )
-from ucmar.config import as_dict, comm_preset
-from ucmar.strategies import build_policy, observation_shape
-from ucmar.training.checkpoint import save_checkpoint
+from ucmar.config import as_dict
 
 
 def write_run(folder, strategy):
     """``folder`` as a run leaves it for these analyses: ``checkpoint.pt`` and
     ``config.yaml`` of the tiny config's ``strategy``, weights drawn wide."""
-    from helpers import tiny_config
+    from helpers import untrained_checkpoint
 
-    cfg = tiny_config(folder)
-    cfg = replace(cfg, comm=comm_preset(strategy),
-                  env=replace(cfg.env, num_agents=4, size=9, max_steps=20),
-                  eval=replace(cfg.eval, episodes=4, num_envs=2))
-    torch.manual_seed(0)
-    in_channels, side = observation_shape(cfg.env)
-    policy = build_policy(cfg.comm, cfg.model, side, in_channels)
-    with torch.no_grad():
-        for p in policy.actor.parameters():
-            p.normal_(0.0, 0.6)
     folder.mkdir(parents=True)
-    save_checkpoint(folder / "checkpoint.pt", policy=policy.state_dict(), config=as_dict(cfg),
-                    iteration=0)
+    cfg = untrained_checkpoint(folder, strategy)
     (folder / "config.yaml").write_text(yaml.safe_dump(as_dict(cfg)))
     return folder
 

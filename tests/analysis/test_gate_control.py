@@ -7,17 +7,13 @@ import csv
 import json
 import subprocess
 import sys
-from dataclasses import replace
 
 import pytest
-import torch
 import yaml
 
 from ucmar.analysis import gate_control as G
-from ucmar.config import ConfigError, as_dict, comm_preset
+from ucmar.config import ConfigError
 from ucmar.metrics import paired_difference
-from ucmar.strategies import build_policy, observation_shape
-from ucmar.training.checkpoint import save_checkpoint
 
 PER_EPISODE = ("success_rate", "episode_success", "sum_of_costs", "collisions", "gate_rate",
                "messages_per_agent_step")
@@ -26,19 +22,10 @@ PER_EPISODE = ("success_rate", "episode_success", "sum_of_costs", "collisions", 
 def write_checkpoint(folder, strategy):
     """``folder/checkpoint.pt``: the tiny config's ``strategy``, weights drawn wide so that
     gates and actions vary with the view."""
-    from helpers import tiny_config
+    from helpers import untrained_checkpoint
 
-    cfg = tiny_config(folder)
-    cfg = replace(cfg, comm=comm_preset(strategy),
-                  env=replace(cfg.env, num_agents=4, size=9, max_steps=20))
-    torch.manual_seed(0)
-    in_channels, side = observation_shape(cfg.env)
-    policy = build_policy(cfg.comm, cfg.model, side, in_channels)
-    with torch.no_grad():
-        for p in policy.actor.parameters():
-            p.normal_(0.0, 0.6)
-    save_checkpoint(folder / "checkpoint.pt", policy=policy.state_dict(), config=as_dict(cfg),
-                    iteration=0)
+    folder.mkdir(parents=True)
+    untrained_checkpoint(folder, strategy)
     return folder / "checkpoint.pt"
 
 
