@@ -43,8 +43,10 @@ def write_episodes_csv(path: Path, results: dict) -> None:
     run_files.write_csv(path, rows)
 
 
-def run_experiment(cfg) -> dict:
-    cfg, run_dir = setup(cfg)
+def run_experiment(cfg, *, checked: bool = False) -> dict:
+    """Train, evaluate (with the references), export and plot one experiment; ``checked``:
+    ``cfg`` is what :func:`ucmar.preflight.check_experiment` returned, not checked again."""
+    cfg, run_dir = setup(cfg, checked=checked)
     finished = finished_run_summary(cfg)
     if finished is not None:  # resuming a finished run: nothing to redo, nothing rewritten
         _print_summary(finished)

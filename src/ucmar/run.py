@@ -48,7 +48,7 @@ def main(cfg: DictConfig) -> float:
         from ucmar.pipeline import run_experiment
 
         hydra_app.write_hydra_record(Path(HydraConfig.get().runtime.output_dir), cfg)
-        return run_experiment(experiment)
+        return run_experiment(experiment, checked=True)  # checked above, once
 
     results = run_command(record_and_run, debug=debug)
     return results["eval"]["success_rate"][0]

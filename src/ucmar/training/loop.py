@@ -57,10 +57,12 @@ class NonFiniteLossError(DivergedError):
     is kept and no bad one is written."""
 
 
-def setup(cfg) -> tuple[ExperimentConfig, Path]:
-    """Validate the config and prepare the run directory (writes ``config.yaml``)."""
-    cfg = validate(to_dataclass(cfg))
-    check_backend(cfg.logger)
+def setup(cfg, *, checked: bool = False) -> tuple[ExperimentConfig, Path]:
+    """Validate the config (unless ``checked``: an :class:`ExperimentConfig` that
+    :func:`ucmar.preflight.check_experiment` returned) and make the run directory."""
+    if not checked:
+        cfg = validate(to_dataclass(cfg))
+        check_backend(cfg.logger)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     return cfg, run_dir
