@@ -318,7 +318,7 @@ class DemonstrationCache:
             return self._refuse(path, f"corrupt ({type(exc).__name__})")
         if not digest_ok:
             return self._refuse(path, "corrupt (its digest does not match its data)")
-        if stored_key != json.loads(json.dumps(key, default=str)):
+        if stored_key != _as_stored(key):
             return self._refuse(path, "stale (made with other settings or code version "
                                       f"{stored_key.get('version')!r})")
         demos = TensorDict({}, batch_size=[payload["steps"]])
@@ -334,11 +334,11 @@ class DemonstrationCache:
     def save(self, key: dict, demos: TensorDict, summary: dict) -> Path:
         path = self.path(key)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tensors = {"/".join(k if isinstance(k, tuple) else (k,)): v.contiguous()
+        tensors = {_name(k): v.contiguous()
                    for k, v in demos.items(include_nested=True, leaves_only=True)}
-        groups = {"/".join(k if isinstance(k, tuple) else (k,)): list(v.batch_size)
+        groups = {_name(k): list(v.batch_size)
                   for k, v in demos.items(include_nested=True) if isinstance(v, TensorDictBase)}
-        payload = {"key": json.loads(json.dumps(key, default=str)), "summary": summary,
+        payload = {"key": _as_stored(key), "summary": summary,
                    "steps": demos.shape[0], "groups": groups, "tensors": tensors,
                    "digest": _digest(tensors)}
         tmp = path.with_name(f"{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
@@ -353,6 +353,16 @@ class DemonstrationCache:
         if self.say is not None:
             self.say(f"demonstration cache {path} is {why}: planning the demonstrations again")
         return None
+
+
+def _as_stored(key: dict) -> dict:
+    """``key`` as the file holds it (JSON types only), so that keys compare as stored."""
+    return json.loads(json.dumps(key, default=str))
+
+
+def _name(key) -> str:
+    """A tensordict key as the file names it: nested keys joined by ``/``."""
+    return "/".join(key if isinstance(key, tuple) else (key,))
 
 
 def _key(name: str):

@@ -74,7 +74,8 @@ class RunLogger:
         self._phase_steps[phase] = step + 1
         finite = {f"{phase}/{k}": v for k, v in numbers.items() if is_finite(v)}
         if self._wandb is not None:
-            self._wandb.define_metric(f"{phase}/*", step_metric=f"{phase}/step")
+            if step == 0:  # once per phase: its charts follow its own step
+                self._wandb.define_metric(f"{phase}/*", step_metric=f"{phase}/step")
             self._wandb.log({**finite, f"{phase}/step": step})
         if self._tb is not None:
             for k, v in finite.items():
