@@ -25,7 +25,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from ucmar import keys
-from ucmar.config import EnvConfig
+from ucmar.config import EnvConfig, EvalConfig
 from ucmar.envs.factory import make_env_from_config
 from ucmar.execution import OWN_GATE, Execution, GateOverride
 from ucmar.metrics import episode_metrics, summarize
@@ -49,7 +49,7 @@ class AStarPolicy(TensorDictModuleBase):
     """Reference: POGEMA's ``AStarAgent`` for every agent (it plans on the obstacles it has
     seen, ignores other agents and steps randomly when blocked). Not learned."""
 
-    def __init__(self, obs_radius: int = 5, seed: int = 0):
+    def __init__(self, obs_radius: int = EnvConfig.obs_radius, seed: int = 0):
         super().__init__()
         self.in_keys = [keys.OBSERVATION, keys.POSITION, keys.GOAL, keys.ACTIVE, keys.STEP_COUNT]
         self.out_keys = [keys.ACTION]
@@ -99,9 +99,11 @@ def first_episode_per_row(rollout: TensorDictBase) -> TensorDictBase:
     return rollout
 
 
-def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = 32, num_envs: int = 8,
-                    seed: int = 0, num_agents: int | None = None, greedy: bool = False,
-                    hard_gate=None, core=None, head=None, temperature: float = 1.0,
+def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = EvalConfig.episodes,
+                    num_envs: int = EvalConfig.num_envs, seed: int = EvalConfig.seed,
+                    num_agents: int | None = None, greedy: bool = EvalConfig.greedy,
+                    hard_gate=None, core=None, head=None,
+                    temperature: float = EvalConfig.temperature,
                     gate_override: GateOverride = OWN_GATE,
                     progress: bool = False) -> EvalResult:
     """Run ``policy`` (any TensorDict module writing ``("agents", "action")``) on
@@ -117,8 +119,9 @@ def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = 32, num_envs:
                               seed=seed, num_agents=num_agents, progress=progress)
 
 
-def evaluate_execution(execution: Execution, env_cfg: EnvConfig, *, episodes: int = 32,
-                       num_envs: int = 8, seed: int = 0, num_agents: int | None = None,
+def evaluate_execution(execution: Execution, env_cfg: EnvConfig, *,
+                       episodes: int = EvalConfig.episodes, num_envs: int = EvalConfig.num_envs,
+                       seed: int = EvalConfig.seed, num_agents: int | None = None,
                        progress: bool = False) -> EvalResult:
     """Run ``execution`` (:class:`~ucmar.execution.Execution`) on ``episodes`` held-out
     instances of ``env_cfg`` (round ``r`` seeded ``seed * 1_000_003 + r``, see the module

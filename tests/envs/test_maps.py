@@ -11,6 +11,7 @@ from collections import deque
 import numpy as np
 import pytest
 
+from ucmar.config import MAP_FAMILY_NAMES
 from ucmar.envs.maps import (
     EXAMPLE_MAPS_PATH,
     MAP_FAMILIES,
@@ -82,6 +83,8 @@ CASES = [
 def test_registry_lists_the_families():
     assert {"random", "mazes", "warehouse", "file", "benchmark_random",
             "benchmark_mazes"} == set(MAP_FAMILIES)
+    # the config's list of names (what validate checks env.family against) is the registry's
+    assert tuple(MAP_FAMILIES) == MAP_FAMILY_NAMES
     assert family_options("mazes") == {"corridor_width": 1, "wall_removal": 0.2}
     assert family_options("random") == {"density": 0.2, "single_component": False}
 

@@ -186,10 +186,11 @@ def test_unknown_strategy_is_refused_where_policies_are_built():
         build_policy(CommConfig(name="ucmr"), ModelConfig(), 11)
 
 
-def test_validation_imports_neither_torch_nor_the_registry():
+def test_validation_imports_neither_torch_nor_the_registry_nor_the_envs():
     code = ("import sys; from ucmar.config import ExperimentConfig, validate; "
             "validate(ExperimentConfig()); "
-            "print(sorted(m for m in ('torch', 'ucmar.strategies') if m in sys.modules))")
+            "print(sorted(m for m in ('torch', 'ucmar.strategies', 'ucmar.envs') "
+            "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 

@@ -1,4 +1,4 @@
-# ucmar's root config. Every group's schema is a dataclass in ucmar/config.py, and the
+# ucmar's root config. Every group's schema is a dataclass in ucmar/config/schema.py, and the
 # dataclasses hold every default: the group files below write only what a preset changes
 # (ExperimentConfig() is what this file composes to without overrides).
 # docs/configuration.md lists every key. Default: ucmar on an 8-agent 12x12 Random map,

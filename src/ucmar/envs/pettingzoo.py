@@ -15,6 +15,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from ucmar.config import EnvConfig
 from ucmar.envs.pogema import PogemaBatch
 
 
@@ -27,9 +28,10 @@ class PogemaParallelEnv(ParallelEnv):
 
     metadata = {"render_modes": [], "name": "ucmar_pogema_v0"}
 
-    def __init__(self, family="random", num_agents=8, size=None, seed=0, max_steps=64,
-                 on_target="finish", collision_system="priority", obs_radius=5, reward=None,
-                 split="train", **map_options):
+    def __init__(self, family=EnvConfig.family, num_agents=EnvConfig.num_agents, size=None,
+                 seed=0, max_steps=EnvConfig.max_steps, on_target=EnvConfig.on_target,
+                 collision_system=EnvConfig.collision_system, obs_radius=EnvConfig.obs_radius,
+                 reward=None, split="train", **map_options):
         self.core = PogemaBatch(family, num_agents, size, seed, max_steps, on_target,
                                 collision_system, obs_radius, 1, reward, split, **map_options)
         self.possible_agents = [f"agent_{i}" for i in range(num_agents)]
@@ -75,6 +77,7 @@ class PogemaParallelEnv(ParallelEnv):
         pass
 
 
-def make_pettingzoo_env(family: str = "random", num_agents: int = 8, **kwargs) -> PogemaParallelEnv:
+def make_pettingzoo_env(family: str = EnvConfig.family, num_agents: int = EnvConfig.num_agents,
+                        **kwargs) -> PogemaParallelEnv:
     """Build a :class:`PogemaParallelEnv`; keyword arguments as for :func:`ucmar.envs.make_env`."""
     return PogemaParallelEnv(family=family, num_agents=num_agents, **kwargs)

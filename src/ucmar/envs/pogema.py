@@ -54,6 +54,7 @@ from ucmar.config import (
     OBSERVATION_CHANNELS,
     OBSERVATIONS,
     ON_TARGET,
+    EnvConfig,
     RewardConfig,
 )
 from ucmar.envs.guidance import FAR, GUIDANCE_CHANNELS, goal_distances, guidance
@@ -80,9 +81,11 @@ class PogemaBatch:
     map coordinates. Arguments are those of :class:`PogemaEnv`.
     """
 
-    def __init__(self, family="random", num_agents=8, size=None, seed=0, max_steps=64,
-                 on_target="finish", collision_system="priority", obs_radius=5, num_envs=1,
-                 reward=None, split="train", observation="pogema", **map_options):
+    def __init__(self, family=EnvConfig.family, num_agents=EnvConfig.num_agents, size=None,
+                 seed=0, max_steps=EnvConfig.max_steps, on_target=EnvConfig.on_target,
+                 collision_system=EnvConfig.collision_system, obs_radius=EnvConfig.obs_radius,
+                 num_envs=1, reward=None, split="train", observation=EnvConfig.observation,
+                 **map_options):
         _validate(family, num_agents, size, max_steps, on_target, collision_system, obs_radius,
                   num_envs, split, observation)
         self.observation_kind = observation
@@ -356,14 +359,19 @@ class PogemaEnv(EnvBase):
             guidance channels of the module docstring).
         split: ``"train"`` or ``"eval"``: disjoint seed ranges.
         **map_options: passed to the family's generator (e.g. ``density``).
+
+    The defaults are those of :class:`~ucmar.config.EnvConfig`, except ``size=None`` (the
+    family's own size; the experiments' default is ``EnvConfig.size``) and ``reward=None``
+    (POGEMA's own reward, :class:`RewardConfig`'s defaults; the experiments shape it).
     """
 
     batch_locked = True
 
-    def __init__(self, family="random", num_agents=8, size=None, seed=0, max_steps=64,
-                 on_target="finish", collision_system="priority", obs_radius=5,
-                 batch_size=None, reward=None, split="train", observation="pogema", device="cpu",
-                 **map_options):
+    def __init__(self, family=EnvConfig.family, num_agents=EnvConfig.num_agents, size=None,
+                 seed=0, max_steps=EnvConfig.max_steps, on_target=EnvConfig.on_target,
+                 collision_system=EnvConfig.collision_system, obs_radius=EnvConfig.obs_radius,
+                 batch_size=None, reward=None, split="train", observation=EnvConfig.observation,
+                 device="cpu", **map_options):
         if batch_size is not None and (not isinstance(batch_size, int | np.integer) or batch_size < 1):
             raise ValueError(f"batch_size={batch_size!r} is not valid; expected None or an integer >= 1")
         self.core = PogemaBatch(family, num_agents, size, seed, max_steps, on_target,
@@ -486,14 +494,14 @@ def _validate(family, num_agents, size, max_steps, on_target, collision_system, 
 
 
 def make_env(
-    family: str = "random",
-    num_agents: int = 8,
+    family: str = EnvConfig.family,
+    num_agents: int = EnvConfig.num_agents,
     size: int | None = None,
     seed: int = 0,
-    max_steps: int = 64,
-    on_target: str = "finish",
-    collision_system: str = "priority",
-    obs_radius: int = 5,
+    max_steps: int = EnvConfig.max_steps,
+    on_target: str = EnvConfig.on_target,
+    collision_system: str = EnvConfig.collision_system,
+    obs_radius: int = EnvConfig.obs_radius,
     batch_size: int | None = None,
     **map_options,
 ) -> PogemaEnv:

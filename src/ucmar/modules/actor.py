@@ -119,7 +119,7 @@ def build_actor(
     message_dim: int = ModelConfig.message_dim,
     recurrent: str | None = ModelConfig.recurrent,
     in_channels: int = OBSERVATION_CHANNELS[EnvConfig.observation],
-    obs_size: int = 11,
+    obs_size: int = 2 * EnvConfig.obs_radius + 1,
     n_actions: int = 5,
     action_spec=None,
     messenger_module: TensorDictModuleBase | None = None,

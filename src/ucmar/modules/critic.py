@@ -11,6 +11,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from ucmar import keys
+from ucmar.config import ModelConfig
 from ucmar.masking import active_mask
 from ucmar.modules.return_norm import ReturnNormalizer
 from ucmar.modules.shared_mlp import SharedAgentMLP
@@ -65,8 +66,9 @@ class ResidualQuantileCritic(TensorDictModuleBase):
 
     Args:
         d: size of ``z_obs`` / ``z_fuse``.
-        n_quantiles: ``K`` (default 16).
-        hidden: hidden width of both heads.
+        n_quantiles: ``K``.
+        hidden: hidden width of both heads (default ``2 d`` of the default ``d``, as
+            :func:`ucmar.strategies.build_from_config` builds it).
         centralised: base head also sees the mean of the active agents' ``z_obs``.
         detach_input: stop critic gradients from reaching the actor's representation.
         value_norm: predict standardised returns (see above).
@@ -74,12 +76,12 @@ class ResidualQuantileCritic(TensorDictModuleBase):
 
     def __init__(
         self,
-        d: int = 64,
-        n_quantiles: int = 16,
-        hidden: int = 128,
-        centralised: bool = False,
+        d: int = ModelConfig.hidden,
+        n_quantiles: int = ModelConfig.quantiles,
+        hidden: int = 2 * ModelConfig.hidden,
+        centralised: bool = ModelConfig.centralised_critic,
         detach_input: bool = False,
-        value_norm: bool = False,
+        value_norm: bool = ModelConfig.value_norm,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.Z_FUSE, keys.ACTIVE),
         out_keys: Sequence[NestedKey] = (

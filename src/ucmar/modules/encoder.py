@@ -12,7 +12,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from ucmar import keys
-from ucmar.config import ENCODERS, PRECISIONS
+from ucmar.config import ENCODERS, OBSERVATION_CHANNELS, PRECISIONS, EnvConfig, ModelConfig
 from ucmar.masking import active_mask
 from ucmar.modules.shared_mlp import SharedAgentMLP
 from ucmar.modules.tracing import traced
@@ -60,11 +60,11 @@ class ObservationEncoder(TensorDictModuleBase):
 
     def __init__(
         self,
-        in_channels: int = 3,
-        obs_size: int = 11,
-        d: int = 64,
-        channels: int = 32,
-        kind: str = "cnn",
+        in_channels: int = OBSERVATION_CHANNELS[EnvConfig.observation],
+        obs_size: int = 2 * EnvConfig.obs_radius + 1,
+        d: int = ModelConfig.hidden,
+        channels: int = 32,  # differs from ModelConfig.conv_channels (16); build_actor passes it
+        kind: str = ModelConfig.encoder,
         *,
         in_keys: Sequence[NestedKey] = (keys.OBSERVATION, keys.ACTIVE),
         out_keys: Sequence[NestedKey] = (keys.Z_OBS,),

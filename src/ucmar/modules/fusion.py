@@ -11,7 +11,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from ucmar import keys
-from ucmar.config import CommConfig
+from ucmar.config import CommConfig, ModelConfig
 from ucmar.modules.message_init import init_message_layers
 
 
@@ -40,7 +40,7 @@ class MessageFusion(TensorDictModuleBase):
 
     def __init__(
         self,
-        d: int = 64,
+        d: int = ModelConfig.hidden,
         d_msg: int | None = None,
         hidden: int | None = None,
         context: bool = True,

@@ -45,7 +45,7 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from ucmar import keys
-from ucmar.config import GATE_MODES, CommConfig
+from ucmar.config import GATE_MODES, CommConfig, ModelConfig
 from ucmar.masking import active_mask
 
 _HARD_TYPES = (
@@ -190,11 +190,11 @@ class StudentGate(_Gate):
 
     def __init__(
         self,
-        d: int = 64,
-        hidden: int = 64,
-        threshold: float = 0.5,
+        d: int = ModelConfig.hidden,
+        hidden: int = ModelConfig.hidden,
+        threshold: float = CommConfig.tau_g,
         hard: bool | None = None,
-        detach_input: bool = True,
+        detach_input: bool = CommConfig.gate_detach,
         mode: str = CommConfig.gate_mode,
         explore: float = CommConfig.gate_explore,
         execution_threshold: float | None = CommConfig.tau_exec,
@@ -274,7 +274,7 @@ class ConstantGate(_Gate):
 
     def __init__(
         self,
-        value: float = 1.0,
+        value: float = CommConfig.gate_value,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE),
         out_keys: Sequence[NestedKey] = _GATE_KEYS,
@@ -305,7 +305,7 @@ class RandomGate(_StochasticGate):
 
     def __init__(
         self,
-        p: float = 0.5,
+        p: float = CommConfig.gate_p,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE, _TRANSITION),
         out_keys: Sequence[NestedKey] = _GATE_KEYS,
@@ -341,7 +341,7 @@ class IC3NetGate(_StochasticGate):
 
     def __init__(
         self,
-        d: int = 64,
+        d: int = ModelConfig.hidden,
         hard: bool | None = None,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS, keys.ACTIVE, _TRANSITION),

@@ -11,6 +11,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from ucmar import keys
+from ucmar.config import ModelConfig
 from ucmar.modules.shared_mlp import SharedAgentMLP
 
 
@@ -34,9 +35,9 @@ class PolicyHead(TensorDictModuleBase):
 
     def __init__(
         self,
-        d: int = 64,
+        d: int = ModelConfig.hidden,
         n_actions: int = 5,
-        hidden: int = 64,
+        hidden: int = ModelConfig.hidden,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_FUSE,),
         out_keys: Sequence[NestedKey] = (keys.LOGITS,),

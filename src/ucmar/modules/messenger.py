@@ -22,7 +22,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from ucmar import keys
-from ucmar.config import CommConfig
+from ucmar.config import CommConfig, ModelConfig
 from ucmar.masking import active_mask
 from ucmar.modules.message_init import init_message_layers
 from ucmar.modules.neighbours import gather_agents
@@ -137,7 +137,7 @@ class AttentionMessenger(_Messenger):
 
     def __init__(
         self,
-        d: int = 64,
+        d: int = ModelConfig.hidden,
         d_msg: int | None = None,
         d_k: int | None = None,
         init: str = CommConfig.message_init,
@@ -259,10 +259,10 @@ class TarMACMessenger(_Messenger):
 
     def __init__(
         self,
-        d: int = 64,
+        d: int = ModelConfig.hidden,
         d_msg: int | None = None,
         d_k: int | None = None,
-        rounds: int = 2,
+        rounds: int = CommConfig.rounds,
         use_neighbours: bool = False,
         init: str = CommConfig.message_init,
         relative_position: int | None = CommConfig.relative_position,
@@ -379,7 +379,7 @@ class IC3NetAggregator(_Messenger):
 
     def __init__(
         self,
-        d: int = 64,
+        d: int = ModelConfig.hidden,
         d_msg: int | None = None,
         project: bool = True,
         init: str = CommConfig.message_init,
@@ -443,7 +443,7 @@ class ZeroMessenger(_Messenger):
 
     def __init__(
         self,
-        d_msg: int = 64,
+        d_msg: int = ModelConfig.message_dim,
         *,
         in_keys: Sequence[NestedKey] = (keys.Z_OBS,),
         out_keys: Sequence[NestedKey] = (keys.MESSAGE,),

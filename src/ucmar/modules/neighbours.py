@@ -10,7 +10,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from ucmar import keys
-from ucmar.config import DISTANCES
+from ucmar.config import DISTANCES, SelectorConfig
 from ucmar.masking import active_mask
 from ucmar.modules.tracing import traced
 
@@ -83,7 +83,7 @@ class NeighbourSelector(TensorDictModuleBase):
         self,
         radius: float | None = None,
         top_k: int | None = None,
-        distance: str = "chebyshev",
+        distance: str = SelectorConfig.distance,
         *,
         in_keys: Sequence[NestedKey] = (keys.POSITION, keys.ACTIVE),
         out_keys: Sequence[NestedKey] = (keys.NEIGHBOURS, keys.NEIGHBOUR_MASK),

@@ -16,6 +16,7 @@ from torchrl.envs import TensorDictPrimer
 
 from ucmar import keys
 from ucmar.config import RECURRENT_CELLS as CELLS
+from ucmar.config import ModelConfig
 
 
 def _as_tuple(key: NestedKey) -> tuple[str, ...]:
@@ -74,7 +75,7 @@ class RecurrentCore(TensorDictModuleBase):
 
     def __init__(
         self,
-        d: int = 64,
+        d: int = ModelConfig.hidden,
         hidden: int | None = None,
         cell: str = "gru",
         *,

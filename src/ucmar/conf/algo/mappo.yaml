@@ -1,2 +1,2 @@
 # MAPPO (shared parameters) with the ucmar loss terms of Eq. 36. Every value is a
-# default of AlgoConfig (ucmar/config.py); docs/configuration.md lists them.
+# default of AlgoConfig (ucmar/config/schema.py); docs/configuration.md lists them.

@@ -92,7 +92,9 @@ MAP_FAMILIES: dict[str, Callable[..., MapInstance]] = {
     "benchmark_random": generate_benchmark_random,
     "benchmark_mazes": generate_benchmark_mazes,
 }
-"""Family name -> generator ``fn(num_agents, seed, size=None, **options) -> MapInstance``."""
+"""Family name -> generator ``fn(num_agents, seed, size=None, **options) -> MapInstance``;
+the names are :data:`ucmar.config.MAP_FAMILY_NAMES`, in its order (what the config checks
+``env.family`` against without importing the generators; a test holds the two equal)."""
 
 
 def family_options(family: str) -> dict[str, object]:
