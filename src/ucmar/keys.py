@@ -72,3 +72,5 @@ ADVANTAGE = agents("advantage")  # (*B, N, 1)
 VALUE_TARGET = agents("value_target")  # (*B, N, 1) lambda-return target
 # int64 (*B, N): the prioritised planner's action, what behaviour cloning imitates
 EXPERT_ACTION = agents("expert_action")
+# bool (*B, N): the agent-steps whose expert action enters the cloning loss (label hygiene)
+CLONED = agents("cloned")

@@ -2,6 +2,7 @@
 
 The phases (:data:`PHASES`) are ``demonstrations`` (episodes planned, with the share the
 planner solved), ``cloning`` (minibatches of the cloning epochs, with loss and accuracy),
+``aggregation`` (the student's episodes of a data-aggregation round, with its share solved),
 ``training`` (frames), ``evaluation`` and ``benchmark`` (episodes). A bar's numbers also go
 to a *sink*, ``sink(phase, numbers)``: the run's logger (:meth:`RunLogger.log_phase
 <ucmar.training.logging.RunLogger.log_phase>`) mirrors them to wandb or TensorBoard.
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-PHASES = ("demonstrations", "cloning", "training", "evaluation", "benchmark")
+PHASES = ("demonstrations", "cloning", "aggregation", "training", "evaluation", "benchmark")
 
 Sink = Callable[[str, dict], None]
 

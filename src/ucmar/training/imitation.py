@@ -30,8 +30,8 @@ import hashlib
 import json
 import os
 import secrets
-from collections.abc import Callable
-from dataclasses import asdict
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -49,13 +49,15 @@ from ucmar.losses.teacher import gate_loss
 from ucmar.masking import masked_mean
 from ucmar.modules.policy import Policy
 from ucmar.progress import PhaseProgress, Sink
+from ucmar.training.aggregation import student_episodes
 from ucmar.training.checkpoint import rng_state, set_rng_state
+from ucmar.training.demonstration_steps import compact, discounted_returns, step_record
+from ucmar.training.labels import cloned_mask
 
 DEMONSTRATION_STREAM = 0x494D  # mixed into the run seed: the demonstrations' own instances
 # bumped whenever the code that makes demonstrations changes what it makes: cached
 # demonstrations of another version are stale
 DATA_VERSION = 1
-_KEPT = (keys.OBSERVATION, keys.POSITION, keys.GOAL, keys.ACTIVE)
 
 
 def demonstration_seed(seed: int) -> int:
@@ -103,9 +105,7 @@ def collect_demonstrations(env_cfg: EnvConfig, episodes: int, *, seed: int, gamm
         live = torch.from_numpy(solved)  # (B,): the slot's episode is still running
         steps, rewards, lives = [], [], []
         for t in range(horizon):
-            step = td.select(*_KEPT).clone()
-            step.set(keys.EXPERT_ACTION, actions[:, :, t])
-            steps.append(step)
+            steps.append(step_record(td, actions[:, :, t]))
             lives.append(live.clone())
             td.set(keys.ACTION, actions[:, :, t])
             nxt = env.step(td).get("next")
@@ -114,18 +114,10 @@ def collect_demonstrations(env_cfg: EnvConfig, episodes: int, *, seed: int, gamm
             td = nxt
             if not live.any():
                 break
-        reward = torch.stack(rewards)  # (T, B, N)
         valid = torch.stack(lives)  # (T, B)
-        returns = torch.zeros_like(reward)
-        following_return = torch.zeros_like(reward[0])
-        for t in reversed(range(len(rewards))):  # zero past each episode's end
-            following_return = (reward[t] + gamma * following_return) * valid[t, :, None]
-            returns[t] = following_return
         block = torch.stack(steps)  # (T, B, N)
-        block.set(keys.VALUE_TARGET, returns.unsqueeze(-1))
-        block = block[valid]
-        block.set(keys.OBSERVATION, block.get(keys.OBSERVATION).to(torch.uint8))  # 4x smaller
-        chunks.append(block)
+        block.set(keys.VALUE_TARGET, discounted_returns(rewards, valid, gamma).unsqueeze(-1))
+        chunks.append(compact(block[valid]))
     demos = torch.cat(chunks)
     summary = {"instances": tried, "solved_kept": kept, "env_steps": demos.shape[0],
                "agent_steps": int(demos.get(keys.ACTIVE).sum())}
@@ -134,16 +126,19 @@ def collect_demonstrations(env_cfg: EnvConfig, episodes: int, *, seed: int, gamm
 
 class CloningState:
     """Where a cloning stands, as a checkpoint holds it: the epochs done, their
-    ``imitation.csv`` rows and the cloning optimiser's state (None before the first)."""
+    ``imitation.csv`` rows, the cloning optimiser's state (None before the first) and, with
+    data aggregation, the digest of the policy each round's student episodes came from
+    (``rounds``: their cache entries, :func:`round_key`)."""
 
     def __init__(self, epochs_done: int = 0, rows: list[dict] | None = None,
-                 optimiser: dict | None = None, done: bool = False) -> None:
+                 optimiser: dict | None = None, done: bool = False,
+                 rounds: list[str] | None = None) -> None:
         self.epochs_done, self.rows, self.optimiser = epochs_done, list(rows or []), optimiser
-        self.done = done
+        self.done, self.rounds = done, list(rounds or [])
 
     def as_dict(self) -> dict:
         return {"epochs_done": self.epochs_done, "rows": self.rows,
-                "optimiser": self.optimiser, "done": self.done}
+                "optimiser": self.optimiser, "done": self.done, "rounds": self.rounds}
 
     @classmethod
     def from_checkpoint(cls, state: dict | None) -> CloningState:
@@ -159,7 +154,8 @@ class CloningState:
 EpochCallback = Callable[[CloningState], None]
 
 
-def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: float,
+def clone(policy: Policy, demos: TensorDict | Sequence[TensorDict], cfg: ImitationConfig, *,
+          kappa: float,
           beta_v: float, max_grad_norm: float, start: CloningState | None = None,
           on_epoch: EpochCallback | None = None, progress: bool = False,
           sink: Sink | None = None, beta_g: float = 1.0) -> list[dict]:
@@ -169,7 +165,13 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
     Loss per minibatch: the mean over active agents of ``-log pi(a_expert | o)`` plus, with
     ``cfg.critic``, ``beta_v`` times the quantile Huber loss of the critic's quantiles
     against the returns. Returns one row per epoch: the mean losses and the accuracy (the
-    share of active agent-steps whose most likely action is the planner's).
+    share of active agent-steps whose most likely action is the planner's). Where the
+    demonstrations hold :data:`~ucmar.keys.CLONED` (label hygiene,
+    :mod:`ucmar.training.labels`), the cross-entropy and the accuracy are over those
+    agent-steps instead of every active one.
+
+    ``demos`` may be several sets (agent counts differ between them: each minibatch is
+    drawn from one set; the minibatches of all sets come in one shuffled order).
 
     With ``cfg.message_dropout`` or ``cfg.gate_score`` the loss is taken on
     :func:`message_terms`: message dropout, the student gate's loss on the score's targets
@@ -187,22 +189,28 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
     if start.optimiser is not None:
         optimiser.load_state_dict(start.optimiser)
     critic = policy.critic
+    sets = [demos] if isinstance(demos, TensorDictBase) else list(demos)
     if cfg.critic and start.epochs_done == 0:
-        critic.observe_returns(demos.get(keys.VALUE_TARGET), demos.get(keys.ACTIVE))
+        if len(sets) == 1:
+            critic.observe_returns(sets[0].get(keys.VALUE_TARGET), sets[0].get(keys.ACTIVE))
+        else:
+            critic.observe_returns(torch.cat([d.get(keys.VALUE_TARGET)[d.get(keys.ACTIVE)]
+                                              for d in sets]))
     normalise = getattr(critic, "normalise_returns", lambda x: x)
     rows = list(start.rows)
     explicit = cfg.gate_score is not None or cfg.message_dropout > 0
-    per_epoch = -(-demos.shape[0] // cfg.minibatch)
+    per_epoch = sum(-(-d.shape[0] // cfg.minibatch) for d in sets)
     bar = PhaseProgress("cloning", cfg.epochs * per_epoch, unit="minibatch", enabled=progress,
                         initial=start.epochs_done * per_epoch, sink=sink)
     with bar:
         for epoch in range(start.epochs_done, cfg.epochs):
             sums = {"loss_bc": 0.0, "accuracy": 0.0, "loss_critic": 0.0}
-            batches = torch.randperm(demos.shape[0]).split(cfg.minibatch)
-            for b, index in enumerate(batches):
-                mb = demos[index]
+            batches = _minibatches(sets, cfg.minibatch)
+            for b, (which, index) in enumerate(batches):
+                mb = sets[which][index]
                 mb.set(keys.OBSERVATION, mb.get(keys.OBSERVATION).float())
                 active = mb.get(keys.ACTIVE)
+                labelled = mb.get(keys.CLONED, active)
                 expert = mb.get(keys.EXPERT_ACTION)
                 if explicit:  # pi_obs and pi_full from one trunk pass (Eq. 24-25)
                     terms = message_terms(policy, mb, cfg, expert, active, beta_g=beta_g)
@@ -214,7 +222,7 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
                     policy.parts.head(policy.parts.trunk(mb))
                     logits = mb.get(keys.LOGITS).float()
                     loss = torch.zeros(())
-                loss_bc = F.cross_entropy(logits[active], expert[active])
+                loss_bc = F.cross_entropy(logits[labelled], expert[labelled])
                 loss = loss + loss_bc
                 if cfg.critic:
                     critic(mb)
@@ -229,7 +237,8 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
                 torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
                 optimiser.step()
                 sums["loss_bc"] += float(loss_bc.detach())
-                sums["accuracy"] += float((logits.argmax(-1) == expert)[active].float().mean())
+                sums["accuracy"] += float(
+                    (logits.argmax(-1) == expert)[labelled].float().mean())
                 bar.update(1, report=False, epoch=f"{epoch + 1}/{cfg.epochs}",
                            loss=sums["loss_bc"] / (b + 1), acc=sums["accuracy"] / (b + 1))
             row = {"epoch": epoch, **{k: v / len(batches) for k, v in sums.items()}}
@@ -240,6 +249,17 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
                 on_epoch(CloningState(epoch + 1, rows, optimiser.state_dict(),
                                       done=epoch + 1 == cfg.epochs))
     return rows
+
+
+def _minibatches(sets: list[TensorDict], size: int) -> list[tuple[int, torch.Tensor]]:
+    """One epoch's minibatches: ``(set, indices)`` of ``size`` env steps of one set, each
+    set shuffled and split, and (with several sets) the minibatches of all in one shuffled
+    order. One set draws exactly ``torch.randperm(M)`` (the order of a single set)."""
+    batches = [(i, index) for i, d in enumerate(sets)
+               for index in torch.randperm(d.shape[0]).split(size)]
+    if len(sets) == 1:
+        return batches
+    return [batches[j] for j in torch.randperm(len(batches)).tolist()]
 
 
 def message_terms(policy: Policy, mb: TensorDict, cfg: ImitationConfig, expert: torch.Tensor,
@@ -327,8 +347,8 @@ class DemonstrationCache:
         for name, t in tensors.items():
             demos.set(_key(name), t)
         if self.say is not None:
-            self.say(f"demonstrations: {payload['summary']['solved_kept']} episodes from "
-                     f"the cache ({path})")
+            count = payload["summary"].get("solved_kept", payload["summary"].get("episodes"))
+            self.say(f"demonstrations: {count} episodes from the cache ({path})")
         return demos, payload["summary"]
 
     def save(self, key: dict, demos: TensorDict, summary: dict) -> Path:
@@ -404,22 +424,133 @@ def demonstrations(cfg: ExperimentConfig, *, sink: Sink | None = None) -> tuple[
     return demos, summary
 
 
+def agent_counts(cfg: ExperimentConfig) -> list[int]:
+    """The agent counts of the demonstrations: ``algo.imitation.agents``, else
+    ``env.num_agents`` alone."""
+    return list(cfg.algo.imitation.agents or [cfg.env.num_agents])
+
+
+def at_count(cfg: ExperimentConfig, num_agents: int) -> ExperimentConfig:
+    """``cfg`` with ``num_agents`` agents (the config whose demonstrations those are)."""
+    return replace(cfg, env=replace(cfg.env, num_agents=num_agents))
+
+
+def with_labels(demos: TensorDict, cfg: ExperimentConfig, salt: int = 0) -> tuple[TensorDict, dict]:
+    """``demos`` with the :data:`~ucmar.keys.CLONED` mask of label hygiene
+    (``algo.imitation.goal_wait_cap`` / ``dedup``; :func:`ucmar.training.labels.cloned_mask`),
+    and its summary; ``demos`` unchanged (and an empty summary) without either."""
+    icfg = cfg.algo.imitation
+    if icfg.goal_wait_cap is None and not icfg.dedup:
+        return demos, {}
+    mask, summary = cloned_mask(demos, goal_wait_cap=icfg.goal_wait_cap, dedup=icfg.dedup,
+                                seed=demonstration_seed(cfg.seed) + salt)
+    demos.set(keys.CLONED, mask)
+    return demos, summary
+
+
+def demonstration_sets(cfg: ExperimentConfig, *, sink: Sink | None = None
+                       ) -> tuple[list[TensorDict], dict]:
+    """The demonstrations of every count of :func:`agent_counts` (:func:`demonstrations`,
+    one set each), with their label masks, and one summary (counts summed; with label
+    hygiene, the shares of the labels kept)."""
+    sets, totals = [], {}
+    for n in agent_counts(cfg):
+        demos, summary = demonstrations(at_count(cfg, n), sink=sink)
+        demos, labels = with_labels(demos, cfg, salt=n)
+        sets.append(demos)
+        for k, v in {**summary, **labels}.items():
+            totals[k] = totals.get(k, 0) + v
+    if "cloned" in totals:
+        totals["cloned_share"] = totals["cloned"] / max(totals["labels"], 1)
+        for share in ("dedup_kept", "goal_wait_share"):
+            totals.pop(share, None)  # per-set shares do not add up
+    return sets, totals
+
+
+def policy_digest(policy: Policy) -> str:
+    """A SHA-256 digest of ``policy``'s parameters and buffers (what a round's student
+    episodes depend on, besides the config)."""
+    h = hashlib.sha256()
+    for name, t in sorted(policy.state_dict().items()):
+        t = t.detach().contiguous().cpu()
+        h.update(f"{name}:{t.dtype}:{tuple(t.shape)};".encode())
+        h.update(t.view(torch.uint8).numpy().data if t.numel() else b"")
+    return h.hexdigest()[:20]
+
+
+def round_key(cfg: ExperimentConfig, round_index: int, num_agents: int, digest: str) -> dict:
+    """The cache key of round ``round_index``'s student episodes at ``num_agents``."""
+    return {**demonstration_key(at_count(cfg, num_agents)), "round": round_index,
+            "policy": digest, "round_episodes": cfg.algo.imitation.round_episodes,
+            "round_stride": cfg.algo.imitation.round_stride,
+            "temperature": cfg.eval.temperature}
+
+
+def round_sets(policy: Policy, cfg: ExperimentConfig, round_index: int, digest: str, *,
+               sink: Sink | None = None) -> tuple[list[TensorDict], dict]:
+    """Round ``round_index``'s relabelled student episodes at every count
+    (:func:`ucmar.training.aggregation.student_episodes`), from the cache where it holds
+    them (``digest``: the policy they came from), with their label masks; and a summary
+    (the student's share solved and the states labelled, over the counts)."""
+    icfg = cfg.algo.imitation
+    cache = DemonstrationCache(icfg.cache) if icfg.cache else None
+    sets, solved, labelled = [], [], 0
+    for n in agent_counts(cfg):
+        key = round_key(cfg, round_index, n, digest)
+        found = cache.load(key) if cache is not None else None
+        if found is None:
+            found = student_episodes(policy, cfg, round_index=round_index, num_agents=n,
+                                     sink=sink)
+            if cache is not None:
+                cache.save(key, *found)
+        data, summary = found
+        data, _ = with_labels(data, cfg, salt=1000 * round_index + n)
+        sets.append(data)
+        solved.append(summary["student_solved"])
+        labelled += summary["states_labelled"]
+    return sets, {"round": round_index, "student_solved": float(np.mean(solved)),
+                  "states_labelled": labelled}
+
+
 def pretrain(policy: Policy, cfg: ExperimentConfig, *, start: CloningState | None = None,
              on_epoch: EpochCallback | None = None,
              sink: Sink | None = None) -> list[dict]:
-    """:func:`demonstrations` then :func:`clone` with ``cfg.algo.imitation``: what the
+    """:func:`demonstration_sets` then :func:`clone` with ``cfg.algo.imitation``: what the
     training loop runs before its first PPO iteration (``start``/``on_epoch``: see
-    :func:`clone`). Returns the rows of ``imitation.csv`` (one per epoch, each with the
-    demonstrations' summary)."""
-    algo = cfg.algo
-    demos, summary = demonstrations(cfg, sink=sink)
+    :func:`clone`). With ``rounds`` of data aggregation, each round then adds the
+    student's relabelled episodes (:func:`round_sets`) and clones ``round_epochs`` more
+    passes over all the data. Returns the rows of ``imitation.csv`` (one per epoch, each
+    with the demonstrations' summary and, with rounds, the round's)."""
+    algo, icfg = cfg.algo, cfg.algo.imitation
+    sets, summary = demonstration_sets(cfg, sink=sink)
+    state = start or CloningState()
+    rows, digests = list(state.rows), list(state.rounds)  # a checkpoint's rows: summarised
+    latest = [state]  # the cloning as the last finished epoch left it
+    total = icfg.epochs + icfg.rounds * icfg.round_epochs
+    here = {**summary, **({"round": 0, "student_solved": None, "states_labelled": 0}
+                          if icfg.rounds else {})}
+    for r in range(icfg.rounds + 1):
+        end = icfg.epochs + r * icfg.round_epochs
+        if r > 0:
+            if len(digests) < r:  # this round's episodes come from the policy as it is now
+                digests.append(policy_digest(policy))
+            new, round_summary = round_sets(policy, cfg, r, digests[r - 1], sink=sink)
+            sets.extend(new)
+            here = {**summary, **round_summary}
+        if latest[0].epochs_done >= end:
+            continue
 
-    def with_summary(state: CloningState) -> None:  # the rows as imitation.csv holds them
-        if on_epoch is not None:
-            on_epoch(CloningState(state.epochs_done, [{**summary, **r} for r in state.rows],
-                                  state.optimiser, state.done))
+        def summarised(cloned: CloningState, here=here, before=tuple(rows)) -> None:
+            new_rows = [{**here, **x} for x in cloned.rows[len(before):]]
+            latest[0] = CloningState(cloned.epochs_done, [*before, *new_rows],
+                                     cloned.optimiser, done=cloned.epochs_done == total,
+                                     rounds=list(digests))
+            if on_epoch is not None:
+                on_epoch(latest[0])
 
-    rows = clone(policy, demos, algo.imitation, kappa=algo.kappa, beta_v=algo.beta_v,
-                 max_grad_norm=algo.max_grad_norm, start=start, on_epoch=with_summary,
-                 progress=cfg.logger.progress, sink=sink, beta_g=algo.beta_g)
+        phase_start = CloningState(latest[0].epochs_done, rows, latest[0].optimiser)
+        clone(policy, sets, replace(icfg, epochs=end), kappa=algo.kappa, beta_v=algo.beta_v,
+              max_grad_norm=algo.max_grad_norm, start=phase_start, on_epoch=summarised,
+              progress=cfg.logger.progress, sink=sink, beta_g=algo.beta_g)
+        rows = latest[0].rows
     return [{**summary, **row} for row in rows]
