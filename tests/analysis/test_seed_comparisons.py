@@ -77,7 +77,7 @@ def test_benchmark_comparison_levels_references_and_paired_differences(tmp_path,
     assert [r[:3] for r in levels] == [["mine", "8", "2"], ["none", "8", "2"],
                                        ["astar (reference; over maps)", "8", "-"]]
     assert levels[0][3].startswith("0.800 [")  # ISR: mean of 0.7 (seed 0) and 0.9 (seed 1)
-    assert levels[2][3] == "1.000 [1.000, 1.000]" and levels[2][7] == "-"  # no gate rate
+    assert levels[2][3] == "1.000 [1.000, 1.000]" and levels[2][8] == "-"  # no gate rate
     diffs = table(out.split("difference to none")[1], "| policy | agents | seeds |")
     # ISR differences 0.2 and 0.3: mean 0.25; CSR 0.5 and 1.0: mean 0.75
     assert [d[:4] for d in diffs] == [["mine", "8", "2", "+0.250 [-0.385, +0.885]"]]
@@ -87,3 +87,33 @@ def test_benchmark_comparison_levels_references_and_paired_differences(tmp_path,
     out = capsys.readouterr().out
     assert "mean [95% CI] over training seeds" not in out
     assert table(out, "| policy | agents | seeds |")[0][3].startswith("+0.750 [")
+
+
+def test_benchmark_comparison_over_seeds_and_maps_pairs_by_map(tmp_path, capsys):
+    # seed 0: mine beats none by 0.2 ISR on map 0 and by 0.4 on map 1; seed 1: by 0.3 on both
+    write_benchmark_run(tmp_path, "mine_s0_random", "mine", [("mine", 8, 0.6, 0.0),
+                                                             ("mine", 8, 0.9, 1.0)])
+    write_benchmark_run(tmp_path, "none_s0_random", "none", [("none", 8, 0.4, 0.0),
+                                                             ("none", 8, 0.5, 1.0)])
+    write_benchmark_run(tmp_path, "mine_s1_random", "mine", [("mine", 8, 0.8, 1.0)] * 2)
+    write_benchmark_run(tmp_path, "none_s1_random", "none", [("none", 8, 0.5, 1.0)] * 2)
+    benchmark_comparison.main([f"runs={tmp_path}/*_random", "interval=seeds_and_maps"])
+    out = capsys.readouterr().out
+    assert "over training seeds and maps" in out
+    levels = table(out, "| policy | agents | seeds |")
+    assert levels[0][3].startswith("0.775 [")  # ISR: mean of 0.75 (seed 0) and 0.8 (seed 1)
+    low, high = (float(x) for x in levels[0][3].split("[")[1].rstrip("]").split(","))
+    # resampled seed means lie between the smallest and largest map value
+    assert 0.6 <= low <= 0.775 <= high <= 0.9
+    diffs = table(out.split("difference to none")[1], "| policy | agents | seeds |")
+    assert "paired by seed and map" in out
+    d_isr = diffs[0][3]  # per-map differences 0.2, 0.4 | 0.3, 0.3: mean 0.3, all positive
+    assert d_isr.startswith("+0.300 [")
+    assert float(d_isr.split("[")[1].split(",")[0]) >= 0.2 and diffs[0][4] == "yes"
+    # CSR: differences 0, 0 | 0, 0 on every map: a zero-width interval, nothing to judge
+    assert diffs[0][5] == "+0.000 [+0.000, +0.000]" and diffs[0][6] == "n/a"
+
+
+def test_benchmark_comparison_refuses_an_unknown_interval(tmp_path):
+    with pytest.raises(SystemExit):
+        benchmark_comparison.main([f"runs={tmp_path}/*_random", "interval=maps"])
