@@ -115,7 +115,7 @@ def _as_env_config(env) -> EnvConfig:
 
 def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = None,
                         episodes: int = 32, num_envs: int = 8, seed: int | None = None,
-                        temperature: float = EvalConfig.temperature):
+                        temperature: float | None = None):
     """Load and check everything before any evaluation work.
 
     Returns ``(checkpoint, trained config, env config to evaluate on, policy)``; raises
@@ -141,7 +141,9 @@ def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = 
     # the requested values, checked as the training pipeline checks its own
     probe = replace(trained, env=env_cfg,
                     eval=EvalConfig(episodes=episodes, num_envs=num_envs,
-                                    seed=0 if seed is None else seed, temperature=temperature))
+                                    seed=0 if seed is None else seed,
+                                    temperature=trained.eval.temperature if temperature is None
+                                    else temperature))
     validate(probe, training=False)
     if seed is not None and (not isinstance(seed, int) or seed < 0):
         raise ConfigError(f"eval.seed={seed!r} is not valid; expected an integer >= 0")
@@ -179,7 +181,7 @@ def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = 
 def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
                         num_agents: int | None = None, seed: int | None = None,
                         num_envs: int = 8, greedy: bool = False,
-                        temperature: float = EvalConfig.temperature, references: bool = False,
+                        temperature: float | None = None, references: bool = False,
                         out: str | Path | bool | None = None) -> dict:
     """Evaluate the actor of checkpoint ``path`` on held-out instances of ``env``.
 
@@ -192,7 +194,8 @@ def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
             the checkpoint's own env reproduces the instances of its ``results.json``).
         num_envs: instances stepped together.
         greedy: take the policy's mode instead of sampling.
-        temperature: sample actions from ``softmax(logits / temperature)``.
+        temperature: sample actions from ``softmax(logits / temperature)``; ``None`` = the
+            checkpoint's ``eval.temperature`` (the one its run evaluated with).
         references: also evaluate a uniform random policy and A* on the same instances.
         out: write ``eval_episodes.csv`` and ``eval_summary.json`` there; ``True``: in
             :func:`default_out_dir`; ``None``: write nothing.
@@ -213,6 +216,7 @@ def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
         path, env, num_agents=num_agents, episodes=episodes, num_envs=num_envs, seed=seed,
         temperature=temperature)
     seed = trained.eval.seed if seed is None else seed
+    temperature = trained.eval.temperature if temperature is None else temperature
     name = trained.comm.name
     execution = Execution.of(policy, greedy=greedy, temperature=temperature)
     torch.manual_seed(seed)  # sampled actions (and random gates): reproducible per call

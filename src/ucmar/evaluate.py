@@ -33,7 +33,7 @@ from ucmar import hydra_app
 from ucmar.checkpoint_evaluation import evaluate_checkpoint, load_for_evaluation
 from ucmar.cli import run_command
 from ucmar.compute import apply_threads
-from ucmar.config import ConfigError, EnvConfig, EvalConfig, env_label
+from ucmar.config import ConfigError, EnvConfig, env_label
 from ucmar.summary_table import print_summary_table
 
 
@@ -42,7 +42,7 @@ class EvalOptions:
     seed: int | None = None  # null: the checkpoint's eval.seed
     num_envs: int = 8
     greedy: bool = False
-    temperature: float = EvalConfig.temperature
+    temperature: float | None = None  # null: the checkpoint's eval.temperature
 
 
 @dataclass

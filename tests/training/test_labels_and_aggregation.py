@@ -205,7 +205,7 @@ def test_aggregation_rounds_add_data_and_a_cut_run_resumes_to_the_same_numbers(
 
 @pytest.mark.parametrize("field, value", [("agents", [8, 8]), ("agents", [0]),
                                           ("goal_wait_cap", 1.0), ("rounds", -1),
-                                          ("round_stride", 0)])
+                                          ("round_stride", 0), ("round_agents", [])])
 def test_bad_imitation_data_options_are_refused_by_name(tmp_path, field, value):
     cfg = tiny_config(tmp_path)
     icfg = replace(cfg.algo.imitation, **{"episodes": 4, "rounds": 1, field: value})

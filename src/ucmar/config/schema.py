@@ -162,6 +162,7 @@ class ImitationConfig:
     round_episodes: int = 64  # student episodes per round (at each of the counts)
     round_epochs: int = 2
     round_stride: int = 4  # label every round_stride-th step of the student's episodes
+    round_agents: list[int] | None = None  # the rounds' agent counts; null: those of `agents`
 
 
 @dataclass

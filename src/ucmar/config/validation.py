@@ -98,6 +98,13 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
             or len(set(icfg.agents)) != len(icfg.agents)):
         bad("algo.imitation.agents", icfg.agents,
             "null or a list of distinct integers >= 1, e.g. [32,64]")
+    if icfg.round_agents is not None and (
+            not isinstance(icfg.round_agents, list | tuple) or not icfg.round_agents
+            or any(not isinstance(n, int) or isinstance(n, bool) or n < 1
+                   for n in icfg.round_agents)
+            or len(set(icfg.round_agents)) != len(icfg.round_agents)):
+        bad("algo.imitation.round_agents", icfg.round_agents,
+            "null or a list of distinct integers >= 1, e.g. [64]")
     if icfg.goal_wait_cap is not None and not 0.0 <= icfg.goal_wait_cap < 1.0:
         bad("algo.imitation.goal_wait_cap", icfg.goal_wait_cap, "null or a number in [0, 1)")
     rounds = icfg.rounds

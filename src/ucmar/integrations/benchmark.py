@@ -422,7 +422,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
                        agents: list[int] | None = None, maps: int | None = None,
                        references: bool = False, num_envs: int = 8, greedy: bool = False,
                        seed: int | None = None, out: str | Path | None = None,
-                       pad: bool = False, temperature: float = EvalConfig.temperature,
+                       pad: bool = False, temperature: float | None = None,
                        published: str | None = None) -> dict:
     """Run a checkpoint's actor (and optionally A* and uniform random) on a benchmark file.
 
@@ -431,7 +431,8 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
     :data:`BENCHMARK_SUMMARY`, :data:`BENCHMARK_TABLE` and :data:`BENCHMARK_FIGURE` to
     ``out`` (default ``<checkpoint's folder>/benchmark/<file stem>/``; ``published``: a set
     of :data:`~ucmar.integrations.published.PUBLISHED` drawn dashed in the figure); returns
-    the summary with ``"rows"`` and ``"out"``.
+    the summary with ``"rows"`` and ``"out"``. ``temperature`` ``None``: the checkpoint's
+    ``eval.temperature``.
     """
     from ucmar.config import ConfigError
     from ucmar.evaluation import AStarPolicy, UniformRandomPolicy
@@ -450,6 +451,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
             f"{spec.path} asks for obs_radius={spec.obs_radius} but checkpoint "
             f"{str(checkpoint)!r} reads observations of radius {radius}")
     seed = trained.eval.seed if seed is None else seed
+    temperature = trained.eval.temperature if temperature is None else temperature
     name = trained.comm.name
     policies = {name: PolicyToRun(policy.actor, policy.parts.gate, policy.parts.core,
                                   policy.parts.head)}

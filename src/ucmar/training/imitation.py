@@ -488,14 +488,15 @@ def round_key(cfg: ExperimentConfig, round_index: int, num_agents: int, digest: 
 
 def round_sets(policy: Policy, cfg: ExperimentConfig, round_index: int, digest: str, *,
                sink: Sink | None = None) -> tuple[list[TensorDict], dict]:
-    """Round ``round_index``'s relabelled student episodes at every count
-    (:func:`ucmar.training.aggregation.student_episodes`), from the cache where it holds
+    """Round ``round_index``'s relabelled student episodes at every count of
+    ``round_agents`` (else of :func:`agent_counts`;
+    :func:`ucmar.training.aggregation.student_episodes`), from the cache where it holds
     them (``digest``: the policy they came from), with their label masks; and a summary
     (the student's share solved and the states labelled, over the counts)."""
     icfg = cfg.algo.imitation
     cache = DemonstrationCache(icfg.cache) if icfg.cache else None
     sets, solved, labelled = [], [], 0
-    for n in agent_counts(cfg):
+    for n in icfg.round_agents or agent_counts(cfg):
         key = round_key(cfg, round_index, n, digest)
         found = cache.load(key) if cache is not None else None
         if found is None:
