@@ -47,7 +47,9 @@ def rollout(cfg: ExperimentConfig):
 def update_seconds(policy, batch, algo: AlgoConfig) -> float:
     """One iteration's PPO update on ``batch``, from a fresh copy of the policy."""
     policy = copy.deepcopy(policy)
-    loss_fn = UcmarLoss(policy, clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
+    # comm=none: no student gate, so no teacher
+    loss_fn = UcmarLoss(policy.actor, policy.critic, value_network=policy.value,
+                        clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
                         beta_e=algo.beta_e, kappa=algo.kappa)
     loss_fn.make_value_estimator(gamma=algo.gamma, lmbda=algo.gae_lambda)
     batch = batch.clone()

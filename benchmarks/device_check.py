@@ -59,7 +59,7 @@ def loss_on_both(device: str) -> bool:
 
     from ucmar.envs.factory import make_env_from_config, with_policy_transforms
     from ucmar.losses.objective import UcmarLoss
-    from ucmar.strategies import build_policy
+    from ucmar.strategies import build_policy, build_teacher
     from ucmar.training.advantages import compute_advantages
 
     cfg = small_config("unused", "cpu")
@@ -77,7 +77,8 @@ def loss_on_both(device: str) -> bool:
     flat = batch.exclude("next").reshape(-1)
     results = {}
     for where, pol in (("cpu", policy), (device, copy.deepcopy(policy).to(device))):
-        loss_fn = UcmarLoss(pol)
+        loss_fn = UcmarLoss(pol.actor, pol.critic, teacher=build_teacher(cfg.comm, pol.parts),
+                            value_network=pol.value)
         pol.zero_grad()
         losses = loss_fn(flat.to(where))
         UcmarLoss.total(losses).backward()

@@ -32,7 +32,7 @@ from ucmar import keys
 from ucmar.config import ExperimentConfig, to_dataclass
 from ucmar.envs.factory import make_env_from_config, with_policy_transforms
 from ucmar.losses import UcmarLoss
-from ucmar.strategies import build_policy, observation_shape
+from ucmar.strategies import build_policy, build_teacher, observation_shape
 from ucmar.training.checkpoint import load_checkpoint
 
 
@@ -83,8 +83,9 @@ def main(argv=None) -> None:
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         batch = env.rollout(algo.rollout_steps, policy.collection_policy(),
                             break_when_any_done=False)
-    loss_fn = UcmarLoss(policy, clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
-                        beta_g=algo.beta_g, beta_c=algo.beta_c, beta_e=algo.beta_e,
+    loss_fn = UcmarLoss(policy.actor, policy.critic, teacher=build_teacher(cfg.comm, policy.parts),
+                        value_network=policy.value, clip_epsilon=algo.clip_epsilon,
+                        beta_v=algo.beta_v, beta_g=algo.beta_g, beta_c=algo.beta_c, beta_e=algo.beta_e,
                         kappa=algo.kappa, normalize_advantage=algo.normalize_advantage)
     loss_fn.make_value_estimator(gamma=algo.gamma, lmbda=algo.gae_lambda)
     with torch.no_grad():

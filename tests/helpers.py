@@ -28,6 +28,17 @@ def tiny_config(run_dir, **sections) -> ExperimentConfig:
     return replace(cfg, **sections)
 
 
+def ppo_loss(policy, comm, **options):
+    """:class:`~ucmar.losses.UcmarLoss` on ``policy`` as training builds it: its actor and
+    critic, the teacher of ``comm`` (:func:`~ucmar.strategies.build_teacher`) and
+    ``trunk -> critic`` as the value network; ``options`` are the loss's keywords."""
+    from ucmar.losses import UcmarLoss
+    from ucmar.strategies import build_teacher
+
+    return UcmarLoss(policy.actor, policy.critic, teacher=build_teacher(comm, policy.parts),
+                     value_network=policy.value, **options)
+
+
 def untrained_checkpoint(folder, strategy):
     """``folder/checkpoint.pt`` (iteration 0) of :func:`tiny_config`'s ``strategy`` on a
     4-agent 9x9 env, with actor weights drawn wide (N(0, 0.6)) so that gates and actions

@@ -10,6 +10,7 @@ from dataclasses import replace
 
 import pytest
 import torch
+from helpers import ppo_loss
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType
@@ -38,7 +39,8 @@ def collect(strategy: str, cell: str):
     torch.manual_seed(0)
     model = ModelConfig(hidden=8, conv_channels=4, message_dim=8, quantiles=4, recurrent=cell)
     base = make_env_from_config(ENV, num_envs=ENVS, seed=0, split="train")
-    policy = build_policy(comm_preset(strategy), model, base.core.observation_side)
+    comm = comm_preset(strategy)
+    policy = build_policy(comm, model, base.core.observation_side)
     env = with_policy_transforms(base, policy.parts.core)
     collector = Collector(env, policy.actor, frames_per_batch=ENVS * STEPS,
                           total_frames=ENVS * STEPS, reset_at_each_iter=True,
@@ -46,7 +48,7 @@ def collect(strategy: str, cell: str):
                           auto_register_policy_transforms=False)
     batch = next(iter(collector))
     collector.shutdown()
-    loss_fn = UcmarLoss(policy, beta_e=0.0)
+    loss_fn = ppo_loss(policy, comm, beta_e=0.0)
     loss_fn.make_value_estimator(gamma=0.99, lmbda=0.95)
     with torch.no_grad():
         loss_fn.value_estimator(batch)

@@ -146,7 +146,7 @@ def test_reused_values_give_the_advantages_of_the_full_value_pass(tiny, case):
         fresh = policy.value(batch.exclude(keys.STATE_VALUE).clone()).get(keys.STATE_VALUE)
     torch.testing.assert_close(batch.get(keys.STATE_VALUE), fresh, rtol=0, atol=1e-6)
 
-    loss = UcmarLoss(policy)
+    loss = UcmarLoss(policy.actor, policy.critic, value_network=policy.value)
     loss.make_value_estimator(gamma=0.9, lmbda=0.8)
     reused, full = batch.clone(), batch.exclude(keys.STATE_VALUE).clone()
     with torch.no_grad():

@@ -7,6 +7,7 @@ leave the active agents' ``z_obs``, every loss term and every gradient as they a
 
 import pytest
 import torch
+from helpers import ppo_loss
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -62,7 +63,7 @@ def test_inactive_agents_change_no_loss_term_and_no_gradient(tiny, name):
                           env.core.observation_channels)
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         rollout = env.rollout(8, policy.collection_policy(), break_when_any_done=False)
-    loss_fn = UcmarLoss(policy)
+    loss_fn = ppo_loss(policy, cfg.comm)
     loss_fn.make_value_estimator(gamma=0.9, lmbda=0.8)
     with torch.no_grad():
         loss_fn.value_estimator(rollout)

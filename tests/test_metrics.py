@@ -6,7 +6,16 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from ucmar.metrics import episode_metrics, mean_and_interval, paired_difference
+from ucmar.losses import TeacherGateLoss
+from ucmar.metrics import (
+    episode_metrics,
+    gate_precision_recall,
+    mean_and_interval,
+    message_statistics,
+    paired_difference,
+)
+
+LN2 = math.log(2)
 
 
 def rollout(gate, active, done, neighbour_mask=None):
@@ -88,3 +97,58 @@ def test_the_seed_and_map_bootstrap_covers_both_levels():
     wide = seed_map_bootstrap([[0.0, 1.0] * 16] * 3, resamples=2000)
     assert wide[0] == 0.5 and 0.3 < wide[1] < 0.45 and 0.55 < wide[2] < 0.7
     assert all(math.isnan(v) for v in seed_map_bootstrap([]))  # no data
+
+
+# --- the message diagnostics (moved here from ucmar.losses.teacher)
+
+def test_gate_precision_recall_by_hand():
+    gate = torch.tensor([1.0, 1.0, 0.0, 1.0, 0.0, 1.0])
+    target = torch.tensor([1.0, 0.0, 1.0, 1.0, 0.0, 1.0])
+    mask = torch.tensor([True, True, True, True, True, False])
+    # open among the masked: 0, 1, 3; wanted: 0, 2, 3; both: 0, 3
+    precision, recall = gate_precision_recall(gate, target, mask)
+    assert precision == pytest.approx(2 / 3) and recall == pytest.approx(2 / 3)
+    precision, recall = gate_precision_recall(torch.zeros(3), torch.zeros(3))
+    assert math.isnan(precision) and math.isnan(recall)
+
+
+def message_td():
+    """Five agents, two actions, logits = z (d = 2) and Fuse(z, m) = z + m:
+    a: z (1, 1) uniform, m (1, 0): z_full (2, 1), p = sigmoid(1); rel 1/sqrt2
+    b: z (2, 0), m (-2, 0): z_full uniform; rel 1
+    c: z (0, 3), m 0: nothing changes
+    d: no neighbour (excluded from the message statistics); e: inactive."""
+    z = torch.tensor([[[1.0, 1.0], [2.0, 0.0], [0.0, 3.0], [1.0, 0.0], [4.0, 0.0]]])
+    m = torch.tensor([[[1.0, 0.0], [-2.0, 0.0], [0.0, 0.0], [5.0, 5.0], [1.0, 1.0]]])
+    agents = TensorDict({
+        "z_obs": z, "message": m,
+        "neighbour_mask": torch.tensor([[[True], [True], [True], [False], [True]]]),
+        "active": torch.tensor([[True, True, True, True, False]]),
+        "gate": torch.tensor([[[1.0], [1.0], [0.0], [1.0], [0.0]]]),
+    }, [1, 5])
+    return TensorDict({"agents": agents}, [1])
+
+
+def test_message_statistics_by_hand():
+    def h(p):
+        return -(p * math.log(p) + (1 - p) * math.log(1 - p))
+
+    s1, s2 = 1 / (1 + math.exp(-1)), 1 / (1 + math.exp(-2))
+    dh_a, dh_b = LN2 - h(s1), h(s2) - LN2  # 0.1109, -0.3278
+    kl_a = LN2 - h(s1)  # KL(p || uniform) = ln 2 - H(p) for two actions
+    kl_b = 0.5 * (math.log(0.5 / s2) + math.log(0.5 / (1 - s2)))  # KL(uniform || p_obs)
+    teacher = TeacherGateLoss(lambda z: z, lambda z, m: z + m, eps=0.05, percentile=None)
+    out = message_statistics(message_td(), lambda z: z, lambda z, m: z + m, eps=0.05,
+                             teacher=teacher)
+    assert out["message_rel_change"] == pytest.approx(1 / math.sqrt(2), rel=1e-5)  # of 0, .71, 1
+    assert out["message_kl"] == pytest.approx((kl_a + kl_b + 0.0) / 3, rel=1e-5)
+    # dH sorted (dh_b, 0, dh_a); linear interpolation at positions 0.2, 1, 1.8
+    assert out["dh_q10"] == pytest.approx(dh_b * 0.8, abs=1e-6)
+    assert out["dh_q50"] == pytest.approx(0.0, abs=1e-6)
+    assert out["dh_q90"] == pytest.approx(dh_a * 0.8, abs=1e-6)
+    assert out["dh_above_eps"] == pytest.approx(1 / 3)
+    # targets y = 1[dH > 0.05]: a only (d has no neighbour); open among active: a, b, d
+    assert out["gate_precision"] == pytest.approx(1 / 3) and out["gate_recall"] == 1.0
+    no_teacher = message_statistics(message_td(), lambda z: z, lambda z, m: z + m)
+    assert "gate_precision" not in no_teacher
+    assert no_teacher["dh_above_eps"] == pytest.approx(1 / 3)  # dH > 0: a only

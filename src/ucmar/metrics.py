@@ -29,11 +29,17 @@ stays on its goal (``+1`` per agent, POGEMA's convention).
 The gate metrics need the rollout to carry ``("agents", "gate")`` and, for the second,
 ``("agents", "neighbour_mask")``; they count the steps of the episode that the rollout
 holds (all of them for evaluation rollouts, which start at a reset).
+
+The message diagnostics of a rollout (a row of ``metrics.csv``, and the analyses of trained
+gates): :func:`message_statistics`, how much the message moves the policy and the
+teacher's ``dH``, and :func:`gate_precision_recall`, the hard gate against the teacher's
+target.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +48,8 @@ import torch
 from tensordict import TensorDictBase
 
 from ucmar import keys
+from ucmar.losses.teacher import TeacherGateLoss, entropy_reduction, gate_targets, message_kl
+from ucmar.masking import active_mask
 
 
 @dataclass(frozen=True)
@@ -225,3 +233,79 @@ def pogema_metrics(on_goal: np.ndarray, arrived: np.ndarray, on_target: str) -> 
         csr = float(on_goal[-1].all())
     return {"ISR": isr, "CSR": csr, "SoC": float(solve.sum() + n),
             "makespan": float(solve.max() + 1)}
+
+
+def gate_precision_recall(
+    gate: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None
+) -> tuple[float, float]:
+    """Precision ``P(y = 1 | g = 1)`` and recall ``P(g = 1 | y = 1)`` of the hard gate ``g``
+    against the teacher's target ``y`` (binarised at 0.5), over the agents where ``mask``
+    is True; NaN where the denominator is empty (no open gate, no positive target)."""
+    valid = torch.ones_like(gate, dtype=torch.bool) if mask is None else mask.expand_as(gate)
+    opened = (gate > 0.5) & valid
+    wanted = (target > 0.5) & valid
+    hits = float((opened & wanted).sum())
+    n_open, n_wanted = float(opened.sum()), float(wanted.sum())
+    precision = hits / n_open if n_open else float("nan")
+    recall = hits / n_wanted if n_wanted else float("nan")
+    return precision, recall
+
+
+@torch.no_grad()
+def message_statistics(
+    tensordict: TensorDictBase,
+    head: Callable[[torch.Tensor], torch.Tensor],
+    fuse: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    *,
+    eps: float = 0.0,
+    teacher: TeacherGateLoss | None = None,
+) -> dict[str, float]:
+    """How much the (ungated) message moves the policy, and the teacher's ``dH``, on an
+    actor-filled tensordict (a rollout): floats for one row of ``metrics.csv``.
+
+    Over the *informative* agents (active, with at least one neighbour when
+    ``neighbour_mask`` is present), with ``z_full = Fuse(z_obs, Msg)`` (Eq. 25):
+
+    - ``message_rel_change``: the median of ``|z_full - z_obs| / |z_obs|``;
+    - ``message_kl``: the mean ``KL(pi_full || pi_obs)`` in nats;
+    - ``dh_q10``, ``dh_q50``, ``dh_q90``: quantiles of ``dH`` (Eq. 27);
+    - ``dh_above_eps``: the fraction with ``dH > eps`` (the binary target's positives);
+    - with a ``teacher`` and a stored ``gate``: ``gate_precision``, ``gate_recall`` of the
+      hard gate against that teacher's target (:func:`gate_precision_recall`), over the
+      active agents (the ``advantage`` target only where the rollout has ``advantage``).
+
+    All NaN when no agent is informative.
+    """
+    z_obs = tensordict.get(keys.Z_OBS)
+    lead = z_obs.shape[:-1]
+    active = active_mask(tensordict, keys.ACTIVE, lead)
+    neighbour_mask = tensordict.get(keys.NEIGHBOUR_MASK, None)
+    has_neighbour = None if neighbour_mask is None else neighbour_mask.any(-1)
+    informative = active if has_neighbour is None else active & has_neighbour
+    z_full = fuse(z_obs, tensordict.get(keys.MESSAGE))
+    logits_obs, logits_full = head(z_obs), head(z_full)
+    rel = (z_full - z_obs).norm(dim=-1) / z_obs.norm(dim=-1).clamp_min(1e-12)
+    kl = message_kl(logits_obs, logits_full)
+    dh = entropy_reduction(logits_obs, logits_full)
+    out = dict.fromkeys(("message_rel_change", "message_kl", "dh_q10", "dh_q50", "dh_q90",
+                         "dh_above_eps"), float("nan"))
+    if informative.any():
+        dh_valid = dh[informative]
+        q10, q50, q90 = torch.quantile(dh_valid, dh_valid.new_tensor([0.1, 0.5, 0.9])).tolist()
+        out.update(message_rel_change=float(rel[informative].median()),
+                   message_kl=float(kl[informative].mean()), dh_q10=q10, dh_q50=q50,
+                   dh_q90=q90, dh_above_eps=float((dh_valid > eps).float().mean()))
+    gate = tensordict.get(keys.GATE, None)
+    # the advantage target needs the rollout's advantage: not there on held-out episodes
+    scorable = teacher is not None and (not teacher.needs_advantage
+                                        or teacher.in_keys[7] in tensordict.keys(True))
+    if scorable and gate is not None:
+        y = gate_targets(dh.unsqueeze(-1), None if has_neighbour is None
+                         else has_neighbour.unsqueeze(-1), target=teacher.target,
+                         eps=teacher.eps, eta=teacher.eta, percentile=teacher.percentile,
+                         mask=active.unsqueeze(-1), logits_obs=logits_obs,
+                         logits_full=logits_full,
+                         gain=teacher.gain(tensordict, logits_obs, logits_full))
+        precision, recall = gate_precision_recall(gate, y, active.unsqueeze(-1))
+        out.update(gate_precision=precision, gate_recall=recall)
+    return out

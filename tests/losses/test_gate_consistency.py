@@ -11,12 +11,12 @@ from dataclasses import replace
 
 import pytest
 import torch
+from helpers import ppo_loss
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
 from ucmar.config import CommConfig, EnvConfig, ModelConfig
 from ucmar.envs.factory import make_env_from_config
-from ucmar.losses import UcmarLoss
 from ucmar.modules import hard_gates
 from ucmar.strategies import build_policy
 
@@ -30,13 +30,13 @@ def collect_and_recompute(gate_mode: str):
     and the policy."""
     torch.manual_seed(0)
     env = make_env_from_config(ENV, num_envs=2, seed=0, split="train")
-    policy = build_policy(replace(CommConfig(), gate_mode=gate_mode), MODEL,
-                          env.core.observation_side)
+    comm = replace(CommConfig(), gate_mode=gate_mode)
+    policy = build_policy(comm, MODEL, env.core.observation_side)
     with torch.no_grad():  # an open and a closed gate both occur at this init
         policy.parts.gate.net[-1].bias.fill_(0.0)
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         rollout = env.rollout(12, policy.actor, break_when_any_done=False)
-    loss_fn = UcmarLoss(policy)
+    loss_fn = ppo_loss(policy, comm)
     loss_fn.make_value_estimator(gamma=0.99, lmbda=0.95)
     with torch.no_grad():
         loss_fn.value_estimator(rollout)

@@ -11,6 +11,7 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch.distributions import Categorical
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.utils import ValueEstimators
 
 from ucmar import keys
 from ucmar.losses import UcmarLoss
@@ -33,7 +34,7 @@ def stand_in_policy(with_gate=False):
     critic = TensorDictModule(
         lambda q: (q, q.mean(-1, keepdim=True), q.amax(-1, keepdim=True) - q.amin(-1, keepdim=True)),
         in_keys=[Q_IN], out_keys=[keys.QUANTILES, keys.STATE_VALUE, keys.VALUE_UNCERTAINTY])
-    return SimpleNamespace(actor=actor, critic=critic, value=critic, teacher=None)
+    return SimpleNamespace(actor=actor, critic=critic, value=critic)
 
 
 def minibatch(ratio, advantage, active=None, quantiles=None, target=None):
@@ -57,9 +58,11 @@ def minibatch(ratio, advantage, active=None, quantiles=None, target=None):
 
 
 def make_loss(**kwargs):
+    # kappa = 1: the hand-worked Huber terms below lie in its quadratic part
     kwargs = {"clip_epsilon": 0.2, "beta_v": 0.5, "beta_e": 0.0, "normalize_advantage": False,
-              **kwargs}
-    return UcmarLoss(stand_in_policy(kwargs.pop("with_gate", False)), **kwargs)
+              "kappa": 1.0, **kwargs}
+    policy = stand_in_policy(kwargs.pop("with_gate", False))
+    return UcmarLoss(policy.actor, policy.critic, value_network=policy.value, **kwargs)
 
 
 # ratios and advantages covering both clip sides:
@@ -155,8 +158,43 @@ def test_value_estimator_is_gae_with_the_losss_keys():
     loss.value_estimator(batch)
     # delta = (1 + 0.5 - 1, 0 + 0.5 - 1) = (0.5, -0.5); A_1 = -0.5, A_0 = 0.5 + 0.5 * -0.5
     assert batch.get(keys.ADVANTAGE).flatten().tolist() == pytest.approx([0.25, -0.5])
-    with pytest.raises(ValueError, match="not supported by UcmarLoss"):
-        loss.make_value_estimator("td0")
+    # TD(lambda) is the same lambda-return: the same advantages
+    loss.make_value_estimator(ValueEstimators.TDLambda, gamma=0.5, lmbda=1.0)
+    loss.value_estimator(batch)
+    assert batch.get(keys.ADVANTAGE).flatten().tolist() == pytest.approx([0.25, -0.5])
+
+
+def value_batch():
+    """One agent, two steps: V = 1 at both, rewards (1, 0), no ends."""
+    q = torch.ones(1, 2, 1, 2)
+    return TensorDict({
+        "agents": TensorDict({"q_in": q}, [1, 2, 1]),
+        "next": {"done": torch.zeros(1, 2, 1, dtype=torch.bool), "agents": TensorDict({
+            "q_in": q, "reward": torch.tensor([[[[1.0]], [[0.0]]]]),
+            "done": torch.zeros(1, 2, 1, 1, dtype=torch.bool),
+            "terminated": torch.zeros(1, 2, 1, 1, dtype=torch.bool)}, [1, 2, 1])},
+    }, [1, 2])
+
+
+def test_td0_and_td1_are_gae_at_lambda_0_and_1():
+    """gamma 0.5, V = 1: TD(0) A_t = r_t + 0.5 V - V = (0.5, -0.5); TD(1) bootstraps once at
+    the row's end: A_1 = -0.5, A_0 = 1 + 0.5 (0 + 0.5 * 1) - 1 = 0.25; names work too."""
+    loss = make_loss()
+    for value_type, expected in ((ValueEstimators.TD0, [0.5, -0.5]), ("td1", [0.25, -0.5])):
+        batch = value_batch()
+        loss.make_value_estimator(value_type, gamma=0.5)
+        loss.value_estimator(batch)
+        assert batch.get(keys.ADVANTAGE).flatten().tolist() == pytest.approx(expected)
+    with pytest.raises(ValueError, match="lmbda=0.5 does not go with TD0"):
+        loss.make_value_estimator(ValueEstimators.TD0, lmbda=0.5)
+
+
+@pytest.mark.parametrize("value_type", [ValueEstimators.VTrace, "vtrace", "no-such"])
+def test_other_value_estimators_are_refused_in_one_line(value_type):
+    with pytest.raises(ValueError, match="is not supported by UcmarLoss; expected one of") as err:
+        make_loss().make_value_estimator(value_type)
+    assert "\n" not in str(err.value) and repr(value_type) in str(err.value)
+    assert all(name in str(err.value) for name in ("GAE", "MAGAE", "TD0", "TD1", "TDLambda"))
 
 
 def test_ucmar_loss_is_a_clip_ppo_loss():

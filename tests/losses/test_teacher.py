@@ -5,12 +5,12 @@ import torch
 from tensordict import TensorDict
 
 from ucmar import keys
+from ucmar.config import TeacherConfig
 from ucmar.losses import (
     TeacherGateLoss,
     communication_cost,
     entropy_reduction,
     gate_loss,
-    gate_precision_recall,
     gate_targets,
     message_kl,
     policy_gain,
@@ -158,7 +158,8 @@ def test_teacher_advantage_target_reads_the_rollout():
     td.set(keys.ACTION, torch.tensor([[0, 0, 0]]))
     td.set(keys.SAMPLE_LOG_PROB, torch.tensor([[float(pi_full[0].log()), -1.0, -1.0]]))
     td.set(keys.ADVANTAGE, torch.tensor([[[1.5], [2.0], [3.0]]]))
-    teacher = TeacherGateLoss(lambda z: z, lambda z, m: z + m, target="advantage")
+    teacher = TeacherGateLoss(lambda z: z, lambda z, m: z + m, target="advantage",
+                              percentile=None)  # 1[gain > 0]
     assert teacher.needs_advantage and not TeacherGateLoss(lambda z: z, lambda z, m: z).needs_advantage
     teacher.compute_targets(td)
     gain0 = float((pi_full[0] - pi_obs[0]) / pi_full[0] * 1.5)  # > 0: the message helped
@@ -211,7 +212,9 @@ def hand_td():
 
 
 def test_teacher_gate_loss_hand_case():
-    teacher = TeacherGateLoss(lambda z: z, lambda z, m: z + m)
+    # the paper's Eq. 29: 1[dH > 0], plain BCE
+    teacher = TeacherGateLoss(lambda z: z, lambda z, m: z + m, percentile=None,
+                              class_balanced=False)
     td = hand_td()
     out = teacher(td)
     # agent 0: H2 from a tie (ln 2) to a top-2 logit gap of 2: p = sigmoid(2)
@@ -229,6 +232,14 @@ def test_teacher_gate_loss_hand_case():
     # an extra mask drops agent 0
     out = teacher(hand_td(), mask=torch.tensor([[False, True, True]]))
     assert out["loss_gate"].item() == pytest.approx(-math.log(0.6), abs=1e-6)
+
+
+def test_teacher_defaults_are_the_experiments():
+    teacher = TeacherGateLoss(lambda z: z, lambda z, m: z)
+    settings = TeacherConfig()
+    assert (teacher.target, teacher.eps, teacher.eta, teacher.percentile,
+            teacher.class_balanced) == (settings.target, settings.eps, settings.eta,
+                                        settings.percentile, settings.class_balanced)
 
 
 def test_teacher_options_validated_and_binary_only_options_unused_elsewhere():
@@ -272,61 +283,6 @@ def test_teacher_on_the_ucmar_actor_trains_only_the_gate():
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in parts.gate.parameters())
     assert all(p.grad is None for p in parts.head.parameters())
     assert all(p.grad is None for p in parts.fusion.parameters())
-
-
-def test_gate_precision_recall_by_hand():
-    gate = torch.tensor([1.0, 1.0, 0.0, 1.0, 0.0, 1.0])
-    target = torch.tensor([1.0, 0.0, 1.0, 1.0, 0.0, 1.0])
-    mask = torch.tensor([True, True, True, True, True, False])
-    # open among the masked: 0, 1, 3; wanted: 0, 2, 3; both: 0, 3
-    precision, recall = gate_precision_recall(gate, target, mask)
-    assert precision == pytest.approx(2 / 3) and recall == pytest.approx(2 / 3)
-    precision, recall = gate_precision_recall(torch.zeros(3), torch.zeros(3))
-    assert math.isnan(precision) and math.isnan(recall)
-
-
-def message_td():
-    """Five agents, two actions, logits = z (d = 2) and Fuse(z, m) = z + m:
-    a: z (1, 1) uniform, m (1, 0): z_full (2, 1), p = sigmoid(1); rel 1/sqrt2
-    b: z (2, 0), m (-2, 0): z_full uniform; rel 1
-    c: z (0, 3), m 0: nothing changes
-    d: no neighbour (excluded from the message statistics); e: inactive."""
-    z = torch.tensor([[[1.0, 1.0], [2.0, 0.0], [0.0, 3.0], [1.0, 0.0], [4.0, 0.0]]])
-    m = torch.tensor([[[1.0, 0.0], [-2.0, 0.0], [0.0, 0.0], [5.0, 5.0], [1.0, 1.0]]])
-    agents = TensorDict({
-        "z_obs": z, "message": m,
-        "neighbour_mask": torch.tensor([[[True], [True], [True], [False], [True]]]),
-        "active": torch.tensor([[True, True, True, True, False]]),
-        "gate": torch.tensor([[[1.0], [1.0], [0.0], [1.0], [0.0]]]),
-    }, [1, 5])
-    return TensorDict({"agents": agents}, [1])
-
-
-def test_message_statistics_by_hand():
-    from ucmar.losses import message_statistics
-
-    def h(p):
-        return -(p * math.log(p) + (1 - p) * math.log(1 - p))
-
-    s1, s2 = 1 / (1 + math.exp(-1)), 1 / (1 + math.exp(-2))
-    dh_a, dh_b = LN2 - h(s1), h(s2) - LN2  # 0.1109, -0.3278
-    kl_a = LN2 - h(s1)  # KL(p || uniform) = ln 2 - H(p) for two actions
-    kl_b = 0.5 * (math.log(0.5 / s2) + math.log(0.5 / (1 - s2)))  # KL(uniform || p_obs)
-    teacher = TeacherGateLoss(lambda z: z, lambda z, m: z + m, eps=0.05)
-    out = message_statistics(message_td(), lambda z: z, lambda z, m: z + m, eps=0.05,
-                             teacher=teacher)
-    assert out["message_rel_change"] == pytest.approx(1 / math.sqrt(2), rel=1e-5)  # of 0, .71, 1
-    assert out["message_kl"] == pytest.approx((kl_a + kl_b + 0.0) / 3, rel=1e-5)
-    # dH sorted (dh_b, 0, dh_a); linear interpolation at positions 0.2, 1, 1.8
-    assert out["dh_q10"] == pytest.approx(dh_b * 0.8, abs=1e-6)
-    assert out["dh_q50"] == pytest.approx(0.0, abs=1e-6)
-    assert out["dh_q90"] == pytest.approx(dh_a * 0.8, abs=1e-6)
-    assert out["dh_above_eps"] == pytest.approx(1 / 3)
-    # targets y = 1[dH > 0.05]: a only (d has no neighbour); open among active: a, b, d
-    assert out["gate_precision"] == pytest.approx(1 / 3) and out["gate_recall"] == 1.0
-    no_teacher = message_statistics(message_td(), lambda z: z, lambda z, m: z + m)
-    assert "gate_precision" not in no_teacher
-    assert no_teacher["dh_above_eps"] == pytest.approx(1 / 3)  # dH > 0: a only
 
 
 def test_kl_target_counts_any_move_of_the_action_distribution():

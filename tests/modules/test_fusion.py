@@ -3,7 +3,7 @@ import torch
 from tensordict import TensorDict
 
 from ucmar import keys
-from ucmar.losses.teacher import message_statistics
+from ucmar.metrics import message_statistics
 from ucmar.modules import MessageFusion, PolicyHead
 from ucmar.modules.message_init import init_message_layers
 from ucmar.strategies import build_strategy

@@ -16,6 +16,7 @@ from test_train import read_rows
 
 from ucmar import run_files
 from ucmar.config import ImitationConfig
+from ucmar.losses import cloning
 from ucmar.training import imitation, loop
 from ucmar.training.checkpoint import load_checkpoint
 
@@ -48,7 +49,7 @@ def assert_same_state(a, b):
 
 def die_at_minibatch(monkeypatch, n):
     """The n-th cloning minibatch (counted from 1) raises :class:`Killed`."""
-    real = imitation.quantile_huber_elementwise
+    real = cloning.quantile_critic_loss  # once per minibatch, in the cloning loss only
     calls = {"n": 0}
 
     def dying(*args, **kwargs):
@@ -57,7 +58,7 @@ def die_at_minibatch(monkeypatch, n):
             raise Killed
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(imitation, "quantile_huber_elementwise", dying)
+    monkeypatch.setattr(cloning, "quantile_critic_loss", dying)
     return calls
 
 

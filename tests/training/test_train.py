@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from helpers import ppo_loss
 from tensordict import TensorDict
 
 from ucmar import keys
@@ -196,7 +197,7 @@ def _gate_grad(cfg, beta_g):
     policy = build_policy(cfg.comm, cfg.model, env.core.observation_side)
     roll = env.rollout(4, policy.actor, break_when_any_done=False)
     compute_advantages(roll, policy.value, 0.99, 0.95)
-    loss = UcmarLoss(policy, beta_g=beta_g, beta_v=0.0, beta_e=0.0)(roll.reshape(-1))
+    loss = ppo_loss(policy, cfg.comm, beta_g=beta_g, beta_v=0.0, beta_e=0.0)(roll.reshape(-1))
     policy.zero_grad()
     loss.get("loss_gate").backward()
     return [p.grad for p in policy.parts.gate.parameters()]

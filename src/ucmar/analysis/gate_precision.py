@@ -4,7 +4,7 @@ Loads ``checkpoint.pt`` and ``config.yaml`` of a run directory, rolls the policy
 evaluation split (``split="eval"``: instances never seen in training) under
 ``ExplorationType.DETERMINISTIC`` (the executed, hard gate), and prints, over the active
 agents, the gate rate, the teacher target's positive rate and the gate's precision and
-recall against it (:func:`ucmar.losses.teacher.message_statistics`), for the run's own
+recall against it (:func:`ucmar.metrics.message_statistics`), for the run's own
 teacher target and for the ones named by ``percentiles`` (``none``: ``1[dH > eps]``; a
 percentile is taken over the informative agents of the whole rollout, not per minibatch).
 
@@ -25,7 +25,8 @@ from ucmar import keys
 from ucmar.analysis.cli import csv_list, parse_args, plain_parser
 from ucmar.config import to_dataclass
 from ucmar.envs.factory import make_env_from_config
-from ucmar.losses.teacher import TeacherGateLoss, message_statistics
+from ucmar.losses.teacher import TeacherGateLoss
+from ucmar.metrics import message_statistics
 from ucmar.strategies import build_policy
 from ucmar.training.checkpoint import CHECKPOINT_NAME, load_checkpoint
 

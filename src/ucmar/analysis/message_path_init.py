@@ -6,7 +6,7 @@ policy (the default config) collects one rollout (``envs`` x ``steps``, Random 1
 8 agents, ``ExplorationType.RANDOM`` as the collector does) and prints:
 
 - ``rel``: median ``|Fuse(z, Msg) - z| / |z|`` and ``kl``: mean ``KL(pi_full || pi_obs)``
-  (nats) over the agents with a neighbour (:func:`ucmar.losses.teacher.message_statistics`);
+  (nats) over the agents with a neighbour (:func:`ucmar.metrics.message_statistics`);
 - ``dH q50`` / ``dH>0``: the teacher's entropy reduction, median and fraction above 0;
 - ``|r-1|``: the largest ``|pi_new / pi_old - 1|`` of the PPO ratio over the active
   agent-steps when :class:`~ucmar.losses.UcmarLoss` recomputes the rollout's own data with
@@ -34,8 +34,8 @@ from ucmar.analysis.cli import csv_list, int_list, parse_args, plain_parser
 from ucmar.config import CHOICES, ExperimentConfig
 from ucmar.envs.factory import make_env_from_config
 from ucmar.losses import UcmarLoss
-from ucmar.losses.teacher import message_statistics
-from ucmar.strategies import build_policy
+from ucmar.metrics import message_statistics
+from ucmar.strategies import build_policy, build_teacher
 
 NAME = "message_path_init"
 SETTINGS = ("soft/default", "straight_through/default", "soft/orthogonal",
@@ -56,11 +56,14 @@ def measure(gate_mode: str, message_init: str, seed: int, envs: int, steps: int)
                           env.core.observation_channels)
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         batch = env.rollout(steps, policy.actor, break_when_any_done=False)
+    teacher = build_teacher(comm, policy.parts)
     stats = message_statistics(batch, policy.parts.head.logits, policy.parts.fusion.fuse,
-                               eps=comm.teacher.eps, teacher=policy.teacher)
+                               eps=comm.teacher.eps, teacher=teacher)
     algo = cfg.algo
-    loss_fn = UcmarLoss(policy, clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
-                        beta_g=algo.beta_g, beta_c=algo.beta_c, beta_e=algo.beta_e)
+    # kappa=1.0: the value of the measurements in docs/components.md (algo.kappa is 0.05)
+    loss_fn = UcmarLoss(policy.actor, policy.critic, teacher=teacher, value_network=policy.value,
+                        clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
+                        beta_g=algo.beta_g, beta_c=algo.beta_c, beta_e=algo.beta_e, kappa=1.0)
     loss_fn.make_value_estimator(gamma=algo.gamma, lmbda=algo.gae_lambda)
     with torch.no_grad():
         loss_fn.value_estimator(batch)

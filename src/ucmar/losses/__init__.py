@@ -1,8 +1,11 @@
-"""ucmar's loss: :class:`UcmarLoss` (Eq. 36, a TorchRL ``ClipPPOLoss``), its value estimator,
-the gate teacher (Eq. 24-31, 38) and the quantile critic loss (Eq. 37)."""
+"""ucmar's losses: :class:`UcmarLoss` (Eq. 36, a TorchRL ``ClipPPOLoss``), its value estimator,
+the gate teacher (Eq. 24-31, 38), the quantile critic loss (Eq. 37) and
+:class:`CloningLoss`, behaviour cloning of an expert (a TorchRL ``LossModule``)."""
 
+from ucmar.losses.cloning import CloningLoss
 from ucmar.losses.objective import UcmarLoss
 from ucmar.losses.quantile import (
+    quantile_critic_loss,
     quantile_huber_elementwise,
     quantile_huber_loss,
     quantile_midpoints,
@@ -13,28 +16,26 @@ from ucmar.losses.teacher import (
     communication_cost,
     entropy_reduction,
     gate_loss,
-    gate_precision_recall,
     gate_targets,
     message_kl,
-    message_statistics,
     policy_gain,
     top2_entropy,
 )
 from ucmar.losses.value import OnePassGAE
 
 __all__ = [
-    "OnePassGAE",
     "TARGETS",
+    "CloningLoss",
+    "OnePassGAE",
     "TeacherGateLoss",
     "UcmarLoss",
     "communication_cost",
     "entropy_reduction",
     "gate_loss",
-    "gate_precision_recall",
     "gate_targets",
     "message_kl",
-    "message_statistics",
     "policy_gain",
+    "quantile_critic_loss",
     "quantile_huber_elementwise",
     "quantile_huber_loss",
     "quantile_midpoints",

@@ -7,9 +7,11 @@
   stochastic decision of the agent: its action and, for IC3Net, its gate action
   (``log pi(a) + log pi_g(g)``).
 - ``L_critic``: the quantile Huber loss (Eq. 37) of ``Q_wc`` against the lambda-returns
-  (:meth:`UcmarLoss.loss_critic`).
+  (:meth:`UcmarLoss.loss_critic`, :func:`~ucmar.losses.quantile.quantile_critic_loss`).
 - ``L_gate``, ``L_comm``: the teacher's gate loss (Eq. 31) and the mean soft gate (Eq. 38),
-  for strategies with a student gate (:meth:`UcmarLoss.loss_gate`).
+  for strategies with a student gate: the loss's ``teacher`` (a
+  :class:`~ucmar.losses.teacher.TeacherGateLoss`, a part of the loss, not of the policy;
+  :meth:`UcmarLoss.loss_gate`).
 - ``H(pi)``: the policy entropy.
 
 Recurrent cores (``model.recurrent``) train with truncated backpropagation through time:
@@ -39,21 +41,59 @@ loss uses ``g``: the ratio then compares two different policies.
 
 from __future__ import annotations
 
+from contextlib import ExitStack
 from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import (
+    ProbabilisticTensorDictSequential,
+    TensorDictModuleBase,
+    TensorDictSequential,
+)
 from tensordict.utils import NestedKey
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.utils import ValueEstimators, default_value_kwargs
 
 from ucmar import keys
-from ucmar.losses.quantile import quantile_huber_elementwise
+from ucmar.config import AlgoConfig, TeacherConfig
+from ucmar.losses.quantile import quantile_critic_loss
+from ucmar.losses.teacher import TeacherGateLoss
 from ucmar.losses.value import OnePassGAE
-from ucmar.masking import masked_mean
+from ucmar.masking import active_mask, masked_mean
+from ucmar.modules.recurrent import RecurrentCore
 
-VALUE_ESTIMATORS = (ValueEstimators.GAE, ValueEstimators.MAGAE)
+# TorchRL's value estimators that UcmarLoss builds, each as OnePassGAE (per-agent GAE on
+# the collected V_wc) with the lambda it amounts to: GAE / MAGAE / TD(lambda) at the given
+# lambda (TD(lambda)'s target is GAE's lambda-return, its advantage that return minus V),
+# TD(0) at lambda = 0 (the one-step TD error), TD(1) at lambda = 1 (the bootstrapped Monte
+# Carlo return). V-trace (off-policy importance weights) is refused.
+VALUE_ESTIMATORS = {ValueEstimators.GAE: None, ValueEstimators.MAGAE: None,
+                    ValueEstimators.TDLambda: None, ValueEstimators.TD0: 0.0,
+                    ValueEstimators.TD1: 1.0}
 _UNMASKED_DIAGNOSTICS = ("ESS", "max_ratio", "mean_ratio")
+
+
+def _value_type(value_type) -> ValueEstimators:
+    """``value_type`` (a :class:`ValueEstimators` or its name, any case) if UcmarLoss builds
+    it; else a one-line ``ValueError`` naming it and the valid choices."""
+    names = {v.name.lower(): v for v in ValueEstimators}
+    found = value_type if isinstance(value_type, ValueEstimators) else (
+        names.get(value_type.lower()) if isinstance(value_type, str) else None)
+    if found not in VALUE_ESTIMATORS:
+        raise ValueError(f"value_type={value_type!r} is not supported by UcmarLoss; expected "
+                         f"one of {[v.name for v in VALUE_ESTIMATORS]}")
+    return found
+
+
+def _features(actor_network: TensorDictModuleBase) -> TensorDictSequential:
+    """The actor's modules before its distribution (what writes the policy's features and
+    logits): the front of a value network ``features -> critic``."""
+    if not isinstance(actor_network, ProbabilisticTensorDictSequential):
+        raise TypeError(f"UcmarLoss cannot build a value network from a "
+                        f"{type(actor_network).__name__}; pass value_network= (the modules "
+                        "that compute the critic's inputs from an observation, then the critic)")
+    return TensorDictSequential(*actor_network.module[:-1])
 
 
 @dataclass
@@ -100,19 +140,39 @@ class UcmarLoss(ClipPPOLoss):
     ``value_uncertainty``, ``gate_prob``, and for the teacher ``entropy_reduction``,
     ``gate_target``), each a mean over the active agent-steps.
 
+    The signature is :class:`~torchrl.objectives.ClipPPOLoss`'s: the two networks, then
+    keyword options. The defaults are :class:`~ucmar.config.AlgoConfig`'s (and
+    ``beta_g_half_life`` :class:`~ucmar.config.TeacherConfig`'s ``weight_half_life``), the
+    experiments' values.
+
     Args:
-        policy: a :class:`ucmar.modules.Policy` (``actor``, ``critic``, ``value``,
-            ``teacher``, and ``parts.core``, the recurrent core or None).
+        actor_network: the actor, a :class:`~torchrl.modules.ProbabilisticActor` writing
+            ``logits``, ``action`` and ``sample_log_prob`` (ucmar's: ``Policy.actor``). A
+            :class:`~ucmar.modules.RecurrentCore` inside it runs through time on ``(M, L)``
+            minibatches.
+        critic_network: the critic on the actor's output (``z_obs`` / ``z_fuse`` ->
+            ``quantiles``, ``state_value``, ``value_uncertainty``; ucmar's:
+            ``Policy.critic``, a :class:`~ucmar.modules.ResidualQuantileCritic`).
+        teacher: the student gate's teacher, a :class:`~ucmar.losses.TeacherGateLoss`
+            (Eq. 24-31; :func:`ucmar.strategies.build_teacher` builds it beside the
+            policy), or None (no gate terms).
+        value_network: what the value estimator runs on observations (``Policy.value``,
+            ``trunk -> critic``); None: the actor's modules before its distribution, then
+            the critic.
         clip_epsilon: PPO clip range.
         beta_v, beta_g, beta_c, beta_e: the weights of Eq. 36.
-        kappa: quantile Huber threshold.
+        kappa: quantile Huber threshold (Eq. 37).
         normalize_advantage: standardise advantages over the active agents of the minibatch.
         beta_g_half_life: frames over which the gate-loss weight halves,
             ``beta_g(f) = beta_g * 0.5 ** (f / half_life)`` (set ``f`` with
             :meth:`set_frames`); None (default) keeps ``beta_g`` constant.
 
+    A minibatch without ``active`` counts every agent as active. ``examples/torchrl_ppo.py``
+    runs the loss in a plain TorchRL multi-agent PPO loop on an environment of its own
+    (``tests/test_torchrl_example.py``).
+
     Examples:
-        >>> loss = UcmarLoss(policy, clip_epsilon=0.2)
+        >>> loss = UcmarLoss(policy.actor, policy.critic, teacher=teacher)
         >>> loss.make_value_estimator(gamma=0.99, lmbda=0.95)
         >>> loss.value_estimator(rollout)  # (B, T) rollout: advantage, value_target
         >>> losses = loss(rollout.exclude("next").reshape(-1))
@@ -140,18 +200,26 @@ class UcmarLoss(ClipPPOLoss):
     default_keys = _AcceptedKeys
     default_value_estimator = ValueEstimators.MAGAE
 
-    def __init__(self, policy, *, clip_epsilon=0.2, beta_v=0.5, beta_g=1.0, beta_c=0.0,
-                 beta_e=0.01, kappa=1.0, normalize_advantage=True, beta_g_half_life=None):
+    def __init__(self, actor_network: ProbabilisticTensorDictSequential,
+                 critic_network: TensorDictModuleBase, *,
+                 teacher: TeacherGateLoss | None = None,
+                 value_network: TensorDictModuleBase | None = None,
+                 clip_epsilon: float = AlgoConfig.clip_epsilon,
+                 beta_v: float = AlgoConfig.beta_v, beta_g: float = AlgoConfig.beta_g,
+                 beta_c: float = AlgoConfig.beta_c, beta_e: float = AlgoConfig.beta_e,
+                 kappa: float = AlgoConfig.kappa,
+                 normalize_advantage: bool = AlgoConfig.normalize_advantage,
+                 beta_g_half_life: float | None = TeacherConfig.weight_half_life):
         super().__init__(
-            policy.actor, policy.critic, clip_epsilon=clip_epsilon, entropy_coeff=beta_e,
+            actor_network, critic_network, clip_epsilon=clip_epsilon, entropy_coeff=beta_e,
             critic_coeff=beta_v, normalize_advantage=normalize_advantage, functional=False,
             log_explained_variance=False,
         )
-        self.value_network = policy.value
-        self.teacher = policy.teacher
-        # the recurrent core, run through time on (M, L) minibatches (None: feed-forward,
-        # or a stand-in policy without ``parts``)
-        self.core = getattr(getattr(policy, "parts", None), "core", None)
+        self.value_network = (TensorDictSequential(_features(actor_network), critic_network)
+                              if value_network is None else value_network)
+        self.teacher = teacher
+        # the recurrent cores, run through time on (M, L) minibatches (none: feed-forward)
+        self.cores = [m for m in actor_network.modules() if isinstance(m, RecurrentCore)]
         if beta_g_half_life is not None and not beta_g_half_life > 0:
             raise ValueError(f"beta_g_half_life={beta_g_half_life!r} is not valid; expected "
                              "a number of frames > 0, or None for a constant beta_g")
@@ -189,7 +257,8 @@ class UcmarLoss(ClipPPOLoss):
                                    *, update_norm: bool) -> torch.Tensor:
         if not self.normalize_advantage:
             return advantage
-        mask = tensordict.get(self.tensor_keys.active).unsqueeze(-1)
+        mask = active_mask(tensordict, self.tensor_keys.active,
+                           advantage.shape[:-1]).unsqueeze(-1)
         mean = masked_mean(advantage, mask)
         std = masked_mean((advantage - mean) ** 2, mask).sqrt()
         return (advantage - mean) / (std + 1e-8)
@@ -200,14 +269,11 @@ class UcmarLoss(ClipPPOLoss):
         the K quantiles); the parent averages it over the active agents. The critic reads
         ``z_obs`` / ``z_fuse`` that the actor wrote into ``tensordict``. With value
         normalisation the loss compares standardised quantiles and targets (``kappa`` is
-        then in units of the return's standard deviation)."""
-        self.critic_network(tensordict)
-        # with value normalisation (model.value_norm) both sides in the heads' standardised
-        # units; a critic without it (or a stand-in) compares return units
-        normalise = getattr(self.critic_network, "normalise_returns", lambda x: x)
-        loss = quantile_huber_elementwise(
-            normalise(tensordict.get(self.tensor_keys.quantiles)),
-            normalise(tensordict.get(self.tensor_keys.value_target)), kappa=self.kappa)
+        then in units of the return's standard deviation): the term
+        :func:`~ucmar.losses.quantile.quantile_critic_loss` computes, as cloning does."""
+        loss = quantile_critic_loss(self.critic_network, tensordict, kappa=self.kappa,
+                                    quantiles_key=self.tensor_keys.quantiles,
+                                    target_key=self.tensor_keys.value_target)
         return self.critic_coeff * loss.unsqueeze(-1), None, None
 
     # --- the teacher: its own term ---------------------------------------------------------
@@ -235,8 +301,10 @@ class UcmarLoss(ClipPPOLoss):
         """The loss terms on a minibatch of transitions ``(M,)`` or, for a recurrent core,
         of sequences ``(M, L)`` (truncated BPTT: the core runs through the ``L`` steps from
         the state stored at the first, see :meth:`RecurrentCore.over_time`)."""
-        if self.core is not None and tensordict.batch_dims > 1:
-            with self.core.over_time():
+        if self.cores and tensordict.batch_dims > 1:
+            with ExitStack() as stack:
+                for core in self.cores:
+                    stack.enter_context(core.over_time())
                 return self._forward(tensordict)
         return self._forward(tensordict)
 
@@ -259,8 +327,8 @@ class UcmarLoss(ClipPPOLoss):
         agent-step, padding included: restated over the active ones (``kl_approx`` as the
         ``(r - 1) - log r`` estimator)."""
         filled = actor_pass.tensordict
-        mask = filled.get(self.tensor_keys.active)
         log_ratio = actor_pass.log_weight.squeeze(-1)
+        mask = active_mask(filled, self.tensor_keys.active, log_ratio.shape)
         ratio = log_ratio.exp()
         clipped = log_ratio.clamp(*self._clip_bounds) != log_ratio
         return {
@@ -274,17 +342,24 @@ class UcmarLoss(ClipPPOLoss):
 
     # --- the value estimator --------------------------------------------------------------
     def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams):
-        """GAE on the per-agent ``V_wc``: :class:`OnePassGAE` over ``trunk -> critic``.
+        """GAE on the per-agent ``V_wc``: :class:`OnePassGAE` over :attr:`value_network`.
 
-        ``value_type`` is ``ValueEstimators.GAE`` or ``MAGAE`` (the same estimator here, the
-        rewards being per agent); ``hyperparams`` (``gamma``, ``lmbda``, ...) default to
-        TorchRL's :func:`~torchrl.objectives.utils.default_value_kwargs`.
+        ``value_type`` (a :class:`~torchrl.objectives.utils.ValueEstimators` or its name) is
+        one of :data:`VALUE_ESTIMATORS`: ``GAE`` or ``MAGAE`` (the same estimator here, the
+        rewards being per agent), ``TDLambda`` (the same lambda-return), ``TD0`` (GAE at
+        ``lmbda=0``) or ``TD1`` (at ``lmbda=1``); any other raises a one-line
+        ``ValueError``. ``hyperparams`` (``gamma``, ``lmbda``, ...) default to TorchRL's
+        :func:`~torchrl.objectives.utils.default_value_kwargs`.
         """
-        value_type = self.default_value_estimator if value_type is None else value_type
-        if value_type not in VALUE_ESTIMATORS:
-            raise ValueError(f"value_type={value_type!r} is not supported by UcmarLoss; "
-                             f"expected one of {[v.name for v in VALUE_ESTIMATORS]}")
+        value_type = _value_type(self.default_value_estimator if value_type is None
+                                 else value_type)
         hp = {**default_value_kwargs(value_type), "differentiable": False, **hyperparams}
+        fixed = VALUE_ESTIMATORS[value_type]
+        if fixed is not None:  # TD(0) and TD(1) are GAE at lambda 0 and 1
+            if hp.get("lmbda", fixed) != fixed:
+                raise ValueError(f"lmbda={hp['lmbda']!r} does not go with {value_type.name}, "
+                                 f"whose lambda is {fixed}")
+            hp["lmbda"] = fixed
         self._value_estimator = OnePassGAE(value_network=self.value_network, **hp)
         self.value_type = value_type
         self._forward_value_estimator_keys()

@@ -15,8 +15,13 @@ the return's atoms the heads are quantiles and their mean is the midpoint rule f
 
 from __future__ import annotations
 
-import torch
+from collections.abc import Callable
 
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+
+from ucmar import keys
 from ucmar.masking import masked_mean
 
 
@@ -70,6 +75,32 @@ def quantile_huber_elementwise(
     """``(1 / K) sum_k rho_tau_k(u)`` per element, shape ``quantiles.shape[:-1]``: the
     per-agent-step terms whose (masked) mean is :func:`quantile_huber_loss`."""
     return _quantile_huber(quantiles, target, kappa).mean(-1)
+
+
+def quantile_critic_loss(
+    critic: Callable[[TensorDictBase], TensorDictBase],
+    tensordict: TensorDictBase,
+    *,
+    kappa: float,
+    quantiles_key: NestedKey = keys.QUANTILES,
+    target_key: NestedKey = keys.VALUE_TARGET,
+) -> torch.Tensor:
+    """The critic term of Eq. 37 per agent-step, ``(*B, N)``: the one implementation that
+    PPO's :meth:`UcmarLoss.loss_critic <ucmar.losses.UcmarLoss.loss_critic>` and behaviour
+    cloning's :class:`~ucmar.losses.CloningLoss` share.
+
+    Runs ``critic`` on ``tensordict`` (it reads what the actor wrote there, ``z_obs`` /
+    ``z_fuse``, Eq. 33) and returns :func:`quantile_huber_elementwise` of its quantiles
+    against the targets (lambda-returns in PPO, the demonstrations' discounted returns in
+    cloning), unweighted and unreduced. With value normalisation (``model.value_norm``)
+    both sides are in the critic's standardised units (``kappa`` then in units of the
+    return's standard deviation); a critic without ``normalise_returns`` compares return
+    units.
+    """
+    critic(tensordict)
+    normalise = getattr(critic, "normalise_returns", lambda x: x)
+    return quantile_huber_elementwise(normalise(tensordict.get(quantiles_key)),
+                                      normalise(tensordict.get(target_key)), kappa=kappa)
 
 
 def _quantile_huber(quantiles: torch.Tensor, target: torch.Tensor, kappa: float) -> torch.Tensor:

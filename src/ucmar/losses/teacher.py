@@ -2,7 +2,10 @@
 
 Pure functions (:func:`top2_entropy`, :func:`gate_targets`, :func:`gate_loss`,
 :func:`communication_cost`) and a tensordict module, :class:`TeacherGateLoss`, that reads
-what the actor wrote and returns the two loss terms.
+what the actor wrote and returns the two loss terms. The teacher is a part of the loss
+(``UcmarLoss(..., teacher=...)``), not of the policy: it holds no parameters and nothing of
+it is saved. The diagnostics built on it (:func:`ucmar.metrics.message_statistics`,
+:func:`ucmar.metrics.gate_precision_recall`) are metrics.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from tensordict.utils import NestedKey
 
 from ucmar import keys
 from ucmar.config import TEACHER_TARGETS as TARGETS
+from ucmar.config import TeacherConfig
 from ucmar.masking import active_mask, masked_mean
 
 
@@ -229,19 +233,20 @@ class TeacherGateLoss(TensorDictModuleBase):
             (``comm.teacher.percentile``) does not stand in the way of another target.
         class_balanced: see :func:`gate_loss`; binary targets (every target but ``"soft"``).
 
-    The defaults here are the paper's Eq. 29 (``eps = 0``); the experiments' default
-    target is :class:`~ucmar.config.TeacherConfig`'s (docs/components.md).
+    The defaults are :class:`~ucmar.config.TeacherConfig`'s, the experiments' (binary at the
+    75th percentile of the batch's ``dH``, class-balanced; docs/components.md); the paper's
+    Eq. 29 is ``percentile=None, class_balanced=False`` (``1[dH > eps]``, ``eps = 0``).
     """
 
     def __init__(
         self,
         head: Callable[[torch.Tensor], torch.Tensor],
         fusion: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-        target: str = "binary",
-        eps: float = 0.0,
-        eta: float = 0.1,
-        percentile: float | None = None,
-        class_balanced: bool = False,
+        target: str = TeacherConfig.target,
+        eps: float = TeacherConfig.eps,
+        eta: float = TeacherConfig.eta,
+        percentile: float | None = TeacherConfig.percentile,
+        class_balanced: bool = TeacherConfig.class_balanced,
         *,
         in_keys: Sequence[NestedKey] = (
             keys.Z_OBS,
@@ -351,79 +356,3 @@ class TeacherGateLoss(TensorDictModuleBase):
             },
             batch_size=[],
         )
-
-
-def gate_precision_recall(
-    gate: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None
-) -> tuple[float, float]:
-    """Precision ``P(y = 1 | g = 1)`` and recall ``P(g = 1 | y = 1)`` of the hard gate ``g``
-    against the teacher's target ``y`` (binarised at 0.5), over the agents where ``mask``
-    is True; NaN where the denominator is empty (no open gate, no positive target)."""
-    valid = torch.ones_like(gate, dtype=torch.bool) if mask is None else mask.expand_as(gate)
-    opened = (gate > 0.5) & valid
-    wanted = (target > 0.5) & valid
-    hits = float((opened & wanted).sum())
-    n_open, n_wanted = float(opened.sum()), float(wanted.sum())
-    precision = hits / n_open if n_open else float("nan")
-    recall = hits / n_wanted if n_wanted else float("nan")
-    return precision, recall
-
-
-@torch.no_grad()
-def message_statistics(
-    tensordict: TensorDictBase,
-    head: Callable[[torch.Tensor], torch.Tensor],
-    fuse: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-    *,
-    eps: float = 0.0,
-    teacher: TeacherGateLoss | None = None,
-) -> dict[str, float]:
-    """How much the (ungated) message moves the policy, and the teacher's ``dH``, on an
-    actor-filled tensordict (a rollout): floats for one row of ``metrics.csv``.
-
-    Over the *informative* agents (active, with at least one neighbour when
-    ``neighbour_mask`` is present), with ``z_full = Fuse(z_obs, Msg)`` (Eq. 25):
-
-    - ``message_rel_change``: the median of ``|z_full - z_obs| / |z_obs|``;
-    - ``message_kl``: the mean ``KL(pi_full || pi_obs)`` in nats;
-    - ``dh_q10``, ``dh_q50``, ``dh_q90``: quantiles of ``dH`` (Eq. 27);
-    - ``dh_above_eps``: the fraction with ``dH > eps`` (the binary target's positives);
-    - with a ``teacher`` and a stored ``gate``: ``gate_precision``, ``gate_recall`` of the
-      hard gate against that teacher's target (:func:`gate_precision_recall`), over the
-      active agents (the ``advantage`` target only where the rollout has ``advantage``).
-
-    All NaN when no agent is informative.
-    """
-    z_obs = tensordict.get(keys.Z_OBS)
-    lead = z_obs.shape[:-1]
-    active = active_mask(tensordict, keys.ACTIVE, lead)
-    neighbour_mask = tensordict.get(keys.NEIGHBOUR_MASK, None)
-    has_neighbour = None if neighbour_mask is None else neighbour_mask.any(-1)
-    informative = active if has_neighbour is None else active & has_neighbour
-    z_full = fuse(z_obs, tensordict.get(keys.MESSAGE))
-    logits_obs, logits_full = head(z_obs), head(z_full)
-    rel = (z_full - z_obs).norm(dim=-1) / z_obs.norm(dim=-1).clamp_min(1e-12)
-    kl = message_kl(logits_obs, logits_full)
-    dh = entropy_reduction(logits_obs, logits_full)
-    out = dict.fromkeys(("message_rel_change", "message_kl", "dh_q10", "dh_q50", "dh_q90",
-                         "dh_above_eps"), float("nan"))
-    if informative.any():
-        dh_valid = dh[informative]
-        q10, q50, q90 = torch.quantile(dh_valid, dh_valid.new_tensor([0.1, 0.5, 0.9])).tolist()
-        out.update(message_rel_change=float(rel[informative].median()),
-                   message_kl=float(kl[informative].mean()), dh_q10=q10, dh_q50=q50,
-                   dh_q90=q90, dh_above_eps=float((dh_valid > eps).float().mean()))
-    gate = tensordict.get(keys.GATE, None)
-    # the advantage target needs the rollout's advantage: not there on held-out episodes
-    scorable = teacher is not None and (not teacher.needs_advantage
-                                        or teacher.in_keys[7] in tensordict.keys(True))
-    if scorable and gate is not None:
-        y = gate_targets(dh.unsqueeze(-1), None if has_neighbour is None
-                         else has_neighbour.unsqueeze(-1), target=teacher.target,
-                         eps=teacher.eps, eta=teacher.eta, percentile=teacher.percentile,
-                         mask=active.unsqueeze(-1), logits_obs=logits_obs,
-                         logits_full=logits_full,
-                         gain=teacher.gain(tensordict, logits_obs, logits_full))
-        precision, recall = gate_precision_recall(gate, y, active.unsqueeze(-1))
-        out.update(gate_precision=precision, gate_recall=recall)
-    return out

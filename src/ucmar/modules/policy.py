@@ -2,37 +2,35 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from tensordict.nn import TensorDictSequential
 from torch import nn
 
 from ucmar.modules.actor import ActorParts
 from ucmar.modules.critic import ResidualQuantileCritic
 
-if TYPE_CHECKING:  # the teacher is a loss; modules do not import ucmar.losses at run time
-    from ucmar.losses.teacher import TeacherGateLoss
-
 
 class Policy(nn.Module):
-    """Everything a strategy trains: the actor, the critic and (for a student gate) the
-    teacher. ``parameters()`` covers all of them once.
+    """Everything a strategy trains: the actor and the critic. ``parameters()`` covers both
+    once.
+
+    The student gate's teacher (Eq. 24-31) is not here: it is a part of the loss
+    (``UcmarLoss(actor, critic, teacher=...)``), built beside the policy by
+    :func:`ucmar.strategies.build_teacher`, and holds no parameters (it reads the actor's
+    head and fusion), so the state dict is ``actor`` / ``critic`` / ``value`` as it always
+    was: checkpoints written when the policy held the teacher load unchanged.
 
     Attributes:
         parts: the actor and its pieces (:class:`~ucmar.modules.actor.ActorParts`).
         actor: the decentralised ``ProbabilisticActor`` (what is executed and exported).
         critic: the residual quantile critic (Eq. 32-35), training only.
-        teacher: the teacher path and gate loss (Eq. 24-31), or ``None``.
         value: ``trunk -> critic``, what GAE runs on observations.
     """
 
-    def __init__(self, parts: ActorParts, critic: ResidualQuantileCritic,
-                 teacher: TeacherGateLoss | None):
+    def __init__(self, parts: ActorParts, critic: ResidualQuantileCritic):
         super().__init__()
         self.parts = parts
         self.actor = parts.actor
         self.critic = critic
-        self.teacher = teacher
         self.value = TensorDictSequential(parts.trunk, critic)
 
     def collection_policy(self) -> TensorDictSequential:
@@ -42,5 +40,5 @@ class Policy(nn.Module):
         acted, which :class:`~ucmar.losses.OnePassGAE` reuses instead of running the trunk
         again. The critic is deterministic and draws nothing, so the actions and the random
         stream are the bare actor's. A new wrapper on each call, not a registered
-        submodule: the state dict stays ``actor`` / ``critic`` / ``teacher`` / ``value``."""
+        submodule: the state dict stays ``actor`` / ``critic`` / ``value``."""
         return TensorDictSequential(self.actor, self.critic)

@@ -1,4 +1,5 @@
-"""The strategy registry: a strategy name -> a function that builds its :class:`Policy`.
+"""The strategy registry: a strategy name -> a function that builds its :class:`Policy`;
+and :func:`build_teacher`, the strategy's part of the loss (the student gate's teacher).
 
 A strategy is a YAML file in ``conf/comm/`` (its :class:`~ucmar.config.CommConfig`, read
 by :func:`ucmar.config.comm_preset`) plus, at most, one small module. The seven
@@ -22,6 +23,12 @@ module reading ``z_obs`` (and the neighbour selector's keys) and writing ``messa
 ``in_channels`` are the side ``S`` and channels ``C`` of the env's ``(C, S, S)`` view
 (``env.core.observation_side`` / ``observation_channels``; from a config,
 :func:`observation_shape`).
+
+Training builds the policy and, beside it, the teacher the loss takes::
+
+    policy = build_policy(comm, model, obs_size, in_channels)
+    loss = UcmarLoss(policy.actor, policy.critic, teacher=build_teacher(comm, policy.parts),
+                     value_network=policy.value)
 """
 
 from __future__ import annotations
@@ -106,14 +113,20 @@ def build_from_config(comm: CommConfig, model: ModelConfig, obs_size: int,
                                     hidden=2 * model.hidden,
                                     centralised=model.centralised_critic,
                                     value_norm=model.value_norm)
-    teacher = None
-    if comm.gate == "student":
-        settings = comm.teacher
-        teacher = TeacherGateLoss(parts.head, parts.fusion, target=settings.target,
-                                  eps=settings.eps, eta=settings.eta,
-                                  percentile=settings.percentile,
-                                  class_balanced=settings.class_balanced)
-    return Policy(parts, critic, teacher)
+    return Policy(parts, critic)
+
+
+def build_teacher(comm: CommConfig, parts: ActorParts) -> TeacherGateLoss | None:
+    """The teacher of a student gate (``comm.gate == "student"``) with the settings of
+    ``comm.teacher``, on the actor's head and fusion (``parts``, ``Policy.parts``); None for
+    the other gates. A part of the loss (``UcmarLoss(..., teacher=...)``), built beside the
+    policy: it holds no parameters, so nothing of it is in a checkpoint."""
+    if comm.gate != "student":
+        return None
+    settings = comm.teacher
+    return TeacherGateLoss(parts.head, parts.fusion, target=settings.target, eps=settings.eps,
+                           eta=settings.eta, percentile=settings.percentile,
+                           class_balanced=settings.class_balanced)
 
 
 # the paper's seven, the recurrent forms of IC3Net and TarMAC as in their own papers
@@ -135,4 +148,4 @@ def build_policy(comm: CommConfig, model: ModelConfig, obs_size: int,
 
 
 __all__ = ["STRATEGIES", "StrategyBuilder", "actor_kwargs", "build_from_config", "build_policy",
-           "build_strategy", "observation_shape", "register_strategy"]
+           "build_strategy", "build_teacher", "observation_shape", "register_strategy"]

@@ -36,17 +36,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 
 from ucmar import keys
 from ucmar.config import EnvConfig, ExperimentConfig, ImitationConfig
 from ucmar.envs.experts import plan_expert
 from ucmar.envs.factory import make_env_from_config
-from ucmar.losses.imitation_gate import dropout_logits, gate_score, imitation_gate_targets
-from ucmar.losses.quantile import quantile_huber_elementwise
-from ucmar.losses.teacher import gate_loss
-from ucmar.masking import masked_mean
+from ucmar.losses.cloning import CloningLoss
 from ucmar.modules.policy import Policy
 from ucmar.progress import PhaseProgress, Sink
 from ucmar.training.checkpoint import rng_state, set_rng_state
@@ -159,6 +155,14 @@ class CloningState:
 EpochCallback = Callable[[CloningState], None]
 
 
+# imitation.csv's columns: the cloning loss's entries as each row reports them (the critic
+# and gate terms unweighted)
+ROW_COLUMNS = {"loss_bc": "loss_bc", "accuracy": "accuracy", "critic_error": "loss_critic",
+               "cross_entropy_full": "loss_bc_full", "cross_entropy_obs": "loss_bc_obs",
+               "gate_error": "loss_gate", "gate_target_rate": "gate_target_rate",
+               "gate_rate": "gate_rate"}
+
+
 def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: float,
           beta_v: float, max_grad_norm: float, start: CloningState | None = None,
           on_epoch: EpochCallback | None = None, progress: bool = False,
@@ -166,14 +170,15 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
     """Fit ``policy`` to ``demos`` (:func:`collect_demonstrations`) for ``cfg.epochs`` passes
     of shuffled minibatches of ``cfg.minibatch`` env steps, with its own Adam (``cfg.lr``).
 
-    Loss per minibatch: the mean over active agents of ``-log pi(a_expert | o)`` plus, with
-    ``cfg.critic``, ``beta_v`` times the quantile Huber loss of the critic's quantiles
-    against the returns. Returns one row per epoch: the mean losses and the accuracy (the
-    share of active agent-steps whose most likely action is the planner's).
+    Loss per minibatch: :class:`~ucmar.losses.CloningLoss` (:func:`cloning_loss`), the mean
+    over active agents of ``-log pi(a_expert | o)`` plus, with ``cfg.critic``, ``beta_v``
+    times the quantile Huber loss of the critic's quantiles against the returns. Returns
+    one row per epoch: the mean losses and the accuracy (the share of active agent-steps
+    whose most likely action is the planner's).
 
-    With ``cfg.message_dropout`` or ``cfg.gate_score`` the loss is taken on
-    :func:`message_terms`: message dropout, the student gate's loss on the score's targets
-    (weight ``beta_g``), and the rows add both policies' cloning losses and the gate's rates.
+    With ``cfg.message_dropout`` or ``cfg.gate_score`` the loss reads the message apart:
+    message dropout, the student gate's loss on the score's targets (weight ``beta_g``),
+    and the rows add both policies' cloning losses and the gate's rates.
 
     ``start`` continues a cloning that a checkpoint holds (its epochs are not repeated and
     the critic's return statistics are not observed again); ``on_epoch`` receives the
@@ -189,9 +194,8 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
     critic = policy.critic
     if cfg.critic and start.epochs_done == 0:
         critic.observe_returns(demos.get(keys.VALUE_TARGET), demos.get(keys.ACTIVE))
-    normalise = getattr(critic, "normalise_returns", lambda x: x)
+    loss_fn = cloning_loss(policy, cfg, kappa=kappa, beta_v=beta_v, beta_g=beta_g)
     rows = list(start.rows)
-    explicit = cfg.gate_score is not None or cfg.message_dropout > 0
     per_epoch = -(-demos.shape[0] // cfg.minibatch)
     bar = PhaseProgress("cloning", cfg.epochs * per_epoch, unit="minibatch", enabled=progress,
                         initial=start.epochs_done * per_epoch, sink=sink)
@@ -202,34 +206,14 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
             for b, index in enumerate(batches):
                 mb = demos[index]
                 mb.set(keys.OBSERVATION, mb.get(keys.OBSERVATION).float())
-                active = mb.get(keys.ACTIVE)
-                expert = mb.get(keys.EXPERT_ACTION)
-                if explicit:  # pi_obs and pi_full from one trunk pass (Eq. 24-25)
-                    terms = message_terms(policy, mb, cfg, expert, active, beta_g=beta_g)
-                    logits = terms.pop("logits")
-                    loss = terms.pop("loss")
-                    for k, v in terms.items():
-                        sums[k] = sums.get(k, 0.0) + float(v)
-                else:
-                    policy.parts.head(policy.parts.trunk(mb))
-                    logits = mb.get(keys.LOGITS).float()
-                    loss = torch.zeros(())
-                loss_bc = F.cross_entropy(logits[active], expert[active])
-                loss = loss + loss_bc
-                if cfg.critic:
-                    critic(mb)
-                    per_step = quantile_huber_elementwise(
-                        normalise(mb.get(keys.QUANTILES)), normalise(mb.get(keys.VALUE_TARGET)),
-                        kappa=kappa)
-                    loss_critic = masked_mean(per_step, active)
-                    loss = loss + beta_v * loss_critic
-                    sums["loss_critic"] += float(loss_critic.detach())
+                losses = loss_fn(mb)
                 optimiser.zero_grad()
-                loss.backward()
+                CloningLoss.total(losses).backward()
                 torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
                 optimiser.step()
-                sums["loss_bc"] += float(loss_bc.detach())
-                sums["accuracy"] += float((logits.argmax(-1) == expert)[active].float().mean())
+                for key, column in ROW_COLUMNS.items():
+                    if key in losses.keys():
+                        sums[column] = sums.get(column, 0.0) + float(losses[key].detach())
                 bar.update(1, report=False, epoch=f"{epoch + 1}/{cfg.epochs}",
                            loss=sums["loss_bc"] / (b + 1), acc=sums["accuracy"] / (b + 1))
             row = {"epoch": epoch, **{k: v / len(batches) for k, v in sums.items()}}
@@ -242,40 +226,17 @@ def clone(policy: Policy, demos: TensorDict, cfg: ImitationConfig, *, kappa: flo
     return rows
 
 
-def message_terms(policy: Policy, mb: TensorDict, cfg: ImitationConfig, expert: torch.Tensor,
-                  active: torch.Tensor, *, beta_g: float = 1.0) -> dict:
-    """The cloning terms that read the message apart (:mod:`ucmar.losses.imitation_gate`).
-
-    One trunk pass gives ``z_obs`` and ``Msg``; ``pi_obs = pi(z_obs)`` and ``pi_full =
-    pi(Fuse(z_obs, Msg))``. Returns ``logits`` (message dropout at
-    ``cfg.message_dropout``, for the cross-entropy), ``loss`` (``beta_g`` times the student
-    gate's class-balanced BCE against :func:`imitation_gate_targets` of ``cfg.gate_score``,
-    or 0) and floats for the row: ``loss_bc_full``, ``loss_bc_obs`` and, with a score,
-    ``loss_gate``, ``gate_target_rate`` and ``gate_rate`` (the executed gate's share open,
-    over active agents).
-    """
+def cloning_loss(policy: Policy, cfg: ImitationConfig, *, kappa: float, beta_v: float,
+                 beta_g: float = 1.0) -> CloningLoss:
+    """The :class:`~ucmar.losses.CloningLoss` of ``cfg`` on ``policy``: its critic with
+    ``cfg.critic``, and its head, fusion and gate for message dropout and the gate's
+    imitation targets (``cfg.message_dropout``, ``cfg.gate_score``)."""
     parts = policy.parts
-    parts.trunk(mb)
-    z_obs, message = mb.get(keys.Z_OBS), mb.get(keys.MESSAGE)
-    logits_obs = parts.head.logits(z_obs).float()
-    logits_full = parts.head.logits(parts.fusion.fuse(z_obs, message)).float()
-    out = {"logits": dropout_logits(logits_obs, logits_full, cfg.message_dropout),
-           "loss": torch.zeros(()),
-           "loss_bc_full": F.cross_entropy(logits_full[active], expert[active]).detach(),
-           "loss_bc_obs": F.cross_entropy(logits_obs[active], expert[active]).detach()}
-    if cfg.gate_score is not None:
-        neighbours = mb.get(keys.NEIGHBOUR_MASK, None)
-        informative = active if neighbours is None else active & neighbours.any(-1)
-        score = gate_score(cfg.gate_score, logits_obs, logits_full, expert)
-        target = imitation_gate_targets(score, informative, top=cfg.gate_top,
-                                        margin=cfg.gate_margin)
-        prob = parts.gate.prob(z_obs).squeeze(-1)
-        loss_gate = gate_loss(prob, target, mask=active, class_balanced=True)
-        out["loss"] = beta_g * loss_gate
-        out.update(loss_gate=loss_gate.detach(),
-                   gate_target_rate=masked_mean(target, active).detach(),
-                   gate_rate=masked_mean((prob > parts.gate.threshold).float(), active))
-    return out
+    return CloningLoss(policy.actor, policy.critic if cfg.critic else None, kappa=kappa,
+                       beta_v=beta_v, beta_g=beta_g, message_dropout=cfg.message_dropout,
+                       gate_score=cfg.gate_score, gate_top=cfg.gate_top,
+                       gate_margin=cfg.gate_margin, head=parts.head, fusion=parts.fusion,
+                       gate=parts.gate)
 
 
 def demonstration_key(cfg: ExperimentConfig) -> dict:

@@ -29,11 +29,10 @@ from ucmar.config import (
 from ucmar.envs.factory import make_env_from_config, with_policy_transforms
 from ucmar.errors import DivergedError
 from ucmar.losses import UcmarLoss
-from ucmar.losses.teacher import message_statistics
 from ucmar.masking import masked_mean
-from ucmar.metrics import TASK_METRICS, episode_metrics, message_degree
+from ucmar.metrics import TASK_METRICS, episode_metrics, message_degree, message_statistics
 from ucmar.modules.policy import Policy
-from ucmar.strategies import build_policy
+from ucmar.strategies import build_policy, build_teacher
 from ucmar.training import imitation, minibatches
 from ucmar.training.advantages import penalise_communication
 from ucmar.training.checkpoint import (
@@ -94,7 +93,9 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
                           base_env.core.observation_channels).to(cfg.device)
     policy.parts.encoder.set_compute(precision.value, algo.compile)
     env = with_policy_transforms(base_env, policy.parts.core)
-    loss_fn = UcmarLoss(policy, clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
+    teacher = build_teacher(cfg.comm, policy.parts)  # the student gate's, a part of the loss
+    loss_fn = UcmarLoss(policy.actor, policy.critic, teacher=teacher, value_network=policy.value,
+                        clip_epsilon=algo.clip_epsilon, beta_v=algo.beta_v,
                         beta_g=algo.beta_g, beta_c=algo.beta_c, beta_e=algo.beta_e,
                         kappa=algo.kappa, normalize_advantage=algo.normalize_advantage,
                         beta_g_half_life=cfg.comm.teacher.weight_half_life)
@@ -187,7 +188,7 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
             # the message's effect and dH on this rollout, before the update trains on it
             message_row = message_statistics(batch, policy.parts.head.logits,
                                              policy.parts.fusion.fuse, eps=cfg.comm.teacher.eps,
-                                             teacher=policy.teacher)
+                                             teacher=teacher)
 
             # --- PPO epochs over shuffled minibatches: transitions, or for a recurrent core
             # chunks of bptt_length consecutive steps (truncated BPTT, ucmar.training.minibatches)
