@@ -20,6 +20,7 @@ from test_imitation_resume import (
 from ucmar import keys, run_files
 from ucmar.config import ConfigError, validate
 from ucmar.envs.experts import Situation, plan_expert
+from ucmar.losses import cloning
 from ucmar.strategies import build_policy, observation_shape
 from ucmar.training import aggregation, imitation, loop
 from ucmar.training.checkpoint import load_checkpoint
@@ -118,20 +119,20 @@ def test_several_agent_counts_are_cloned_each_in_minibatches_of_its_own(tiny, tm
     assert summary["solved_kept"] == 2 * cfg.algo.imitation.episodes
     assert summary["env_steps"] == sum(d.shape[0] for d in sets)
     seen = []
-    real = imitation.F.cross_entropy
+    real = cloning.quantile_critic_loss  # one call per minibatch
 
-    def spy(logits, target, *args, **kwargs):
-        seen.append(logits.shape)
-        return real(logits, target, *args, **kwargs)
+    def spy(*args, **kwargs):
+        seen.append(1)
+        return real(*args, **kwargs)
 
     in_channels, side = observation_shape(cfg.env)
     policy = build_policy(cfg.comm, cfg.model, side, in_channels)
-    imitation.F.cross_entropy, saved = spy, real
+    cloning.quantile_critic_loss, saved = spy, real
     try:
         imitation.clone(policy, sets, cfg.algo.imitation, kappa=0.05, beta_v=0.5,
                         max_grad_norm=0.5)
     finally:
-        imitation.F.cross_entropy = saved
+        cloning.quantile_critic_loss = saved
     per_set = [-(-d.shape[0] // cfg.algo.imitation.minibatch) for d in sets]
     assert len(seen) == sum(per_set)  # every minibatch of both sets, once
 
