@@ -147,14 +147,7 @@ def test_value_estimator_is_gae_with_the_losss_keys():
     delta_1 = r_1 + 0.5 V(s_2) - V(s_1) with V(s_2) the row's last next value."""
     loss = make_loss()
     loss.make_value_estimator(gamma=0.5, lmbda=1.0)
-    q = torch.ones(1, 2, 1, 2)
-    batch = TensorDict({
-        "agents": TensorDict({"q_in": q}, [1, 2, 1]),
-        "next": {"done": torch.zeros(1, 2, 1, dtype=torch.bool), "agents": TensorDict({
-            "q_in": q, "reward": torch.tensor([[[[1.0]], [[0.0]]]]),
-            "done": torch.zeros(1, 2, 1, 1, dtype=torch.bool),
-            "terminated": torch.zeros(1, 2, 1, 1, dtype=torch.bool)}, [1, 2, 1])},
-    }, [1, 2])
+    batch = value_batch()
     loss.value_estimator(batch)
     # delta = (1 + 0.5 - 1, 0 + 0.5 - 1) = (0.5, -0.5); A_1 = -0.5, A_0 = 0.5 + 0.5 * -0.5
     assert batch.get(keys.ADVANTAGE).flatten().tolist() == pytest.approx([0.25, -0.5])
