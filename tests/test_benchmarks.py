@@ -137,3 +137,13 @@ def test_train_throughput(capsys):
         assert line.startswith("N=  2") and all(x > 0 for x in numbers(line.split(":", 1)[1]))
     assert lines[-1].startswith("N=  2  none / plain =") and "ucmar / none" in lines[-1]
     assert all(x > 0 for x in numbers(lines[-1].split("N=  2", 1)[1]))
+
+
+def test_inference_time(capsys):
+    out = run("inference_time", ["--agents", "3", "--steps", "2", "--episodes", "1",
+                                 "--warmup", "0"], capsys)
+    assert out.startswith("pogema_v0 + PogemaAgent (greedy): 3 agents, 2 steps")
+    rows = table_rows(out, "| file | pogema s | obs+guidance s | forward s | total s | CPU s |")
+    assert [row[0] for row in rows] == ["policy.pt", "policy.pt2"]
+    for row in rows:
+        assert all(x > 0 for x in numbers(" ".join(row[1:6]))) and row[6] == "2"

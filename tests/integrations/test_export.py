@@ -83,6 +83,31 @@ def test_padding_with_inactive_agents_changes_no_action(exported):
     assert min_agents(parts) == 5  # ucmar's top_k = 4: k = min(4, N - 1) is fixed for N >= 5
 
 
+def test_every_agent_a_candidate_exports_the_dense_attention_of_policy_pt(tmp_path):
+    """top_k=None (+experiment=pogema_benchmark_random's selector): k = N - 1 slots, a
+    symbolic slot count under torch.export, so the program holds the (N, N) attention
+    path, the one eager execution (policy.pt) takes up to 256 agents; its greedy actions
+    and gates are policy.pt's exactly."""
+    parts = tiny_parts("ucmar", seed=2, top_k=None, radius=3.0, relative_position=3)
+    with hard_gates(parts.gate):
+        torch.save(parts.actor, tmp_path / "policy.pt")
+    program = export_policy(parts).module()
+    ops = [node.target for node in program.graph.nodes if node.op == "call_function"]
+    # the weights scattered into (N, N) and the offset weights binned: two scatter_adds
+    # (the per-slot gather path has the second only)
+    assert ops.count(torch.ops.aten.scatter_add_.default) == 2
+    assert min_agents(parts) == 3
+    opened = []
+    for b, n in [(1, 3), (1, 5), (3, 9), (2, 17), (1, 40)]:
+        obs, pos, active = random_inputs(b, n)
+        want_action, want_gate = actor_greedy(tmp_path / "policy.pt", obs, pos, active)
+        action, gate = program(obs, pos, active)
+        assert torch.equal(action[active], want_action[active])
+        assert torch.equal(gate, want_gate)
+        opened.append(gate[active].mean().item())
+    assert 0 < min(opened) and max(opened) < 1
+
+
 def test_recurrent_actor_is_refused_with_the_reason():
     parts = tiny_parts("ic3net", recurrent="gru")
     with pytest.raises(ExportError, match="recurrent.*'gru'.*hidden state"):

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 from pogema import GridConfig, pogema_v0
+from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
@@ -192,3 +193,92 @@ def test_a_guided_policy_needs_the_global_obstacles(guided):
         del o["global_obstacles"]
     with pytest.raises(ObservationTypeError, match="global_obstacles"):
         agent.act(obs)
+
+
+def reference_inputs(observations):
+    """The conversion PogemaAgent made before it built its views channels last from the
+    episode's grids (issue 26): POGEMA's own local obstacles and agents, the clipped goal,
+    and the guidance windows of :func:`ucmar.envs.guidance.guidance_views`, stacked
+    ``(N, 7, S, S)`` C-contiguous."""
+    from ucmar.envs.guidance import goal_distances, guidance, guidance_views
+
+    side = observations[0]["obstacles"].shape[-1]
+    r = (side - 1) // 2
+    xy = np.array([o["global_xy"] for o in observations], dtype=np.int64)
+    target = np.array([o["global_target_xy"] for o in observations], dtype=np.int64)
+    n = len(observations)
+    goal = np.zeros((n, side, side), dtype=np.float32)
+    d = np.clip(xy - target, -r, r)
+    goal[np.arange(n), r - d[:, 0], r - d[:, 1]] = 1.0
+    local = [np.stack([np.asarray(o[k], dtype=np.float32) for o in observations])
+             for k in ("obstacles", "agents")]
+    guide = guidance(goal_distances(np.asarray(observations[0]["global_obstacles"]), target))
+    views = np.concatenate([np.stack([*local, goal], 1), guidance_views(guide, xy, r)], 1)
+    return np.ascontiguousarray(views), xy - r
+
+
+def agents_td(obs, position):
+    n = obs.shape[0]
+    group = TensorDict({"observation": obs, "position": position,
+                        "active": torch.ones(n, dtype=torch.bool)}, batch_size=[n])
+    return TensorDict({keys.GROUP: group}, batch_size=[])
+
+
+@pytest.fixture(scope="module")
+def benchmark_shaped(tmp_path_factory):
+    """A tiny actor of +experiment=pogema_benchmark_random's form: guided views, every
+    agent within the radius a neighbour (top_k=None), sender offsets."""
+    root = tmp_path_factory.mktemp("benchmark_shaped")
+    parts = tiny_parts("ucmar", seed=2, in_channels=7, top_k=None, radius=3.0,
+                       relative_position=3)  # seed 2: about half the gates open
+    with hard_gates(parts.gate):
+        torch.save(parts.actor, root / "policy.pt")
+    export_policy(parts, root / "policy.pt2")
+    return root
+
+
+def test_fast_path_takes_the_reference_path_actions_logits_and_gates(benchmark_shaped):
+    """Issue 26's faster PogemaAgent against the path it replaced, on a fixed 24-agent
+    soft-collision episode: at every step the channels-last views hold the reference
+    views' numbers, the actor's network on them gives bitwise the reference logits, and
+    both files act as the whole pickled actor (ProbabilisticActor, DETERMINISTIC) does on
+    the reference inputs, gates included."""
+    from ucmar.integrations.pogema import _mapf_views
+
+    actor = torch.load(benchmark_shaped / "policy.pt", weights_only=False)
+    agents = {f: PogemaAgent.load(benchmark_shaped / f, greedy=True)
+              for f in ("policy.pt", "policy.pt2")}
+    assert agents["policy.pt"]._runner.network is not None  # the fast greedy path is taken
+    inst = generate("random", 24, seed=3, size=12, density=0.2)
+    env = pogema_v0(GridConfig(**inst.to_pogema_kwargs(), obs_radius=R, on_target="nothing",
+                               collision_system="soft", max_episode_steps=T,
+                               observation_type="MAPF", seed=0))
+    obs, _ = env.reset()
+    for agent in agents.values():
+        agent.reset_states()
+    gates, actions = [], []
+    for _ in range(T):
+        ref_obs, ref_pos = reference_inputs(obs)
+        with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+            want = actor(agents_td(torch.from_numpy(ref_obs), torch.from_numpy(ref_pos)))
+        fast = agents["policy.pt"]
+        views, position, _ = _mapf_views(obs, fast._guide)
+        fast_obs = torch.from_numpy(views).permute(0, 3, 1, 2)
+        assert fast_obs.is_contiguous(memory_format=torch.channels_last)
+        assert torch.equal(fast_obs, torch.from_numpy(ref_obs))
+        assert np.array_equal(position, ref_pos)
+        with torch.inference_mode():
+            got = fast._runner.network(agents_td(fast_obs, torch.from_numpy(position)))
+        assert torch.equal(got.get(keys.LOGITS), want.get(keys.LOGITS))
+        want_action = want.get(keys.ACTION).tolist()
+        want_gate = want.get(keys.GATE).reshape(24).numpy()
+        for agent in agents.values():
+            assert agent.act(obs) == want_action
+            assert np.array_equal(agent.last_gate, want_gate)
+        gates.append(want_gate)
+        actions.append(want_action)
+        obs, _, terminated, truncated, _ = env.step(want_action)
+        if all(terminated) or all(truncated):
+            break
+    assert len(gates) == T and 0 < np.mean(gates) < 1  # open and closed gates were checked
+    assert len(np.unique(actions)) > 1

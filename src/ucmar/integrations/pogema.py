@@ -40,7 +40,7 @@ import numpy as np
 import torch
 
 from ucmar.config import OBSERVATION_CHANNELS
-from ucmar.envs.guidance import goal_distances, guidance, guidance_views
+from ucmar.envs.guidance import goal_distances, guidance
 from ucmar.integrations.export import EXPORT_FILE, META_FILE
 
 ON_TARGET = ("nothing", "finish")
@@ -60,6 +60,18 @@ def observations_to_arrays(observations) -> tuple[np.ndarray, np.ndarray, np.nda
     the view border exactly as POGEMA's default observation), ``position`` and ``goal``
     int64 ``(N, 2)`` in map coordinates (POGEMA's padded ``global_xy`` minus the radius).
     """
+    views, position, goal = _mapf_views(observations)
+    return np.ascontiguousarray(views.transpose(0, 3, 1, 2)), position, goal
+
+
+def _mapf_views(observations, guide: _GuidanceGrids | None = None):
+    """:func:`observations_to_arrays` channels last: ``views`` float32 ``(N, S, S, C)``,
+    ``C = 3``, or 7 with the guidance channels of ``guide``, and ``position``, ``goal``.
+
+    Channels last is the memory format the encoder's convolutions run in (and the one
+    ``policy.pt2`` converts its input to), so ``torch.from_numpy(views).permute(0, 3, 1, 2)``
+    reaches them as it is: no copy, the numbers of a ``(N, C, S, S)`` array.
+    """
     if not isinstance(observations, list | tuple) or not observations:
         raise ObservationTypeError(
             f"observations must be POGEMA's list of per-agent dicts, got "
@@ -72,17 +84,64 @@ def observations_to_arrays(observations) -> tuple[np.ndarray, np.ndarray, np.nda
             f"PogemaAgent needs GridConfig(observation_type='MAPF'): ucmar selects each "
             f"agent's neighbours from the global positions, which only 'MAPF' observations "
             f"carry (missing {missing}; got {got})")
-    obstacles = np.stack([np.asarray(o["obstacles"], dtype=np.float32) for o in observations])
-    agents = np.stack([np.asarray(o["agents"], dtype=np.float32) for o in observations])
-    side = obstacles.shape[-1]
+    n, side = len(observations), np.shape(first["obstacles"])[-1]
     r = (side - 1) // 2
-    position = np.array([o["global_xy"] for o in observations], dtype=np.int64) - r
-    goal = np.array([o["global_target_xy"] for o in observations], dtype=np.int64) - r
-    n = len(observations)
-    goal_channel = np.zeros((n, side, side), dtype=np.float32)
+    xy = np.array([o["global_xy"] for o in observations], dtype=np.int64)  # POGEMA's padding
+    target = np.array([o["global_target_xy"] for o in observations], dtype=np.int64)
+    if guide is None:
+        views = np.empty((n, side, side, POGEMA_CHANNELS), dtype=np.float32)
+        views[..., 0] = np.array([o["obstacles"] for o in observations], dtype=np.float32)
+    else:  # obstacles and guidance from the episode's grids
+        views = guide.windows(observations, xy, target, r)
+    views[..., 1] = np.array([o["agents"] for o in observations], dtype=np.float32)
+    position, goal = xy - r, target - r
+    views[..., 2] = 0.0
     d = np.clip(position - goal, -r, r)
-    goal_channel[np.arange(n), r - d[:, 0], r - d[:, 1]] = 1.0
-    return np.stack([obstacles, agents, goal_channel], axis=1), position, goal
+    views[np.arange(n), r - d[:, 0], r - d[:, 1], 2] = 1.0
+    return views, position, goal
+
+
+class _GuidanceGrids:
+    """The guidance channels of one episode (:mod:`ucmar.envs.guidance`), computed once
+    from ``MAPF``'s ``global_obstacles`` and ``global_target_xy`` and again only when the
+    map or the goals change.
+
+    They are kept as one ``(N, H, W, 7)`` float32 grid per agent in POGEMA's padded
+    coordinates, channel 0 the obstacles (``global_obstacles``, of which POGEMA's
+    ``obstacles`` view is the window), 3-6 the guidance, 1-2 zero; their ``S x S`` windows
+    around the agents are one ``np.take`` of whole 28-byte cells per step,
+    ``(N, S, S, 7)``, the bytes as they are; :func:`_mapf_views` writes channels 1-2.
+    """
+
+    def __init__(self):
+        self.key: tuple | None = None
+
+    def windows(self, observations, xy: np.ndarray, target: np.ndarray,
+                radius: int) -> np.ndarray:
+        if "global_obstacles" not in observations[0]:
+            raise ObservationTypeError(
+                "a guided policy needs MAPF observations with 'global_obstacles' (the "
+                "static map its guidance channels are computed on)")
+        obstacles = np.asarray(observations[0]["global_obstacles"])
+        key = (obstacles.tobytes() + target.tobytes(), radius)
+        if self.key != key:
+            self._build(obstacles, target, radius)
+            self.key = key
+        start = (xy[:, 0] - radius) * self.width + xy[:, 1] - radius  # window corners
+        cells = np.take(self.cells, self.offsets + start[:, None, None])  # (N, S, S) cells
+        return cells.view(np.float32).reshape(*cells.shape, GUIDED_CHANNELS)
+
+    def _build(self, obstacles: np.ndarray, target: np.ndarray, radius: int) -> None:
+        guide = guidance(goal_distances(obstacles, target))  # (N, H, W, 4)
+        n, h, w = guide.shape[:3]
+        grids = np.zeros((n, h, w, GUIDED_CHANNELS), dtype=np.float32)
+        grids[..., 0] = obstacles
+        grids[..., POGEMA_CHANNELS:] = guide
+        self.cells = grids.view(np.dtype((np.void, grids.strides[-2]))).reshape(-1)
+        side = np.arange(2 * radius + 1)
+        self.offsets = (np.arange(n)[:, None, None] * (h * w) + side[:, None] * w
+                        + side[None, :])  # (N, S, S): cell index of each window cell
+        self.width = w
 
 
 class PogemaAgent:
@@ -104,7 +163,7 @@ class PogemaAgent:
                 f"the guidance channels ({GUIDED_CHANNELS}, env.observation=guided)")
         self._runner = runner
         self.guided = runner.in_channels == GUIDED_CHANNELS
-        self._guide: tuple[bytes, np.ndarray] | None = None  # (map and goals, grids)
+        self._guide = _GuidanceGrids() if self.guided else None
         self.greedy = greedy
         self.on_target = on_target
         self.last_gate: np.ndarray | None = None  # (N,) hard gate of the last act()
@@ -130,42 +189,31 @@ class PogemaAgent:
 
     def act(self, observations) -> list[int]:
         """One action (0 wait, 1 up, 2 down, 3 left, 4 right) per agent."""
-        obs, position, goal = observations_to_arrays(observations)
-        if self.guided:
-            obs = np.concatenate([obs, self._guidance(observations)], axis=1)
+        views, position, goal = _mapf_views(observations, self._guide)
         if self.on_target == "finish":
             active = ~(position == goal).all(-1)
         else:
-            active = np.ones(len(obs), dtype=bool)
-        action, gate = self._runner(torch.from_numpy(obs), torch.from_numpy(position),
-                                    torch.from_numpy(active))
+            active = np.ones(len(views), dtype=bool)
+        obs = torch.from_numpy(views).permute(0, 3, 1, 2)  # (N, C, S, S), channels last
+        action, gate = self._runner(obs, torch.from_numpy(position), torch.from_numpy(active))
         self.last_gate = gate
-        return [int(a) for a in action]
+        return action.tolist()
 
     def reset_states(self) -> None:
         """Forget the recurrent state (if any): call it before every episode."""
         self._runner.reset()
-        self._guide = None
+        self._guide = _GuidanceGrids() if self.guided else None
 
     def _guidance(self, observations) -> np.ndarray:
-        """``(N, 4, S, S)`` guidance views, from the episode's grids (rebuilt when the map
-        or the goals differ from the last call's)."""
-        if "global_obstacles" not in observations[0]:
-            raise ObservationTypeError(
-                "a guided policy needs MAPF observations with 'global_obstacles' (the "
-                "static map its guidance channels are computed on)")
-        obstacles = np.asarray(observations[0]["global_obstacles"])
-        goals = np.array([o["global_target_xy"] for o in observations], dtype=np.int64)
-        key = obstacles.tobytes() + goals.tobytes()
-        if self._guide is None or self._guide[0] != key:  # POGEMA's padded coordinates
-            self._guide = (key, guidance(goal_distances(obstacles, goals)))
-        positions = np.array([o["global_xy"] for o in observations], dtype=np.int64)
-        radius = (np.asarray(observations[0]["obstacles"]).shape[-1] - 1) // 2
-        return guidance_views(self._guide[1], positions, radius)
+        """``(N, 4, S, S)``: the guidance channels :meth:`act` adds to POGEMA's three."""
+        views, _, _ = _mapf_views(observations, self._guide or _GuidanceGrids())
+        return np.moveaxis(views[..., POGEMA_CHANNELS:], -1, 1)
 
 
 class _ProgramRunner:
-    """``policy.pt2``: pads the team to the program's minimum agent count."""
+    """``policy.pt2``: pads the team to the program's minimum agent count; runs the program
+    under ``torch.inference_mode`` (its parameters require grad: without it every call
+    would record an autograd graph)."""
 
     def __init__(self, path: Path, device: str):
         extra = {META_FILE: ""}
@@ -177,6 +225,7 @@ class _ProgramRunner:
         self.device = torch.device(device)
         self.module = program.module().to(self.device)
 
+    @torch.inference_mode()
     def __call__(self, obs, position, active):
         n = obs.shape[0]
         pad = max(0, self.min_agents - n)
@@ -193,7 +242,14 @@ class _ProgramRunner:
 
 
 class _ActorRunner:
-    """``policy.pt``: the TorchRL actor, with its recurrent state carried across steps."""
+    """``policy.pt``: the TorchRL actor, with its recurrent state carried across steps.
+
+    Greedy actions of a ``Categorical`` actor (every ucmar policy) skip the actor's
+    distribution module: the network inside the actor runs as it does there, and the
+    action is the mode of ``Categorical(logits)``, which is what that module returns under
+    ``DETERMINISTIC``, without the log-probability and the spec checks it also computes.
+    Sampled actions run the whole actor.
+    """
 
     def __init__(self, path: Path, device: str, greedy: bool):
         from ucmar import keys
@@ -204,9 +260,10 @@ class _ActorRunner:
         self.actor = torch.load(path, map_location=self.device, weights_only=False)
         self.in_channels = _encoder_channels(self.actor)
         self.mode = action_exploration(greedy)
+        self.network = _categorical_network(self.actor) if greedy else None
         self.state: dict = {}
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def __call__(self, obs, position, active):
         from tensordict import TensorDict
         from torchrl.envs.utils import set_exploration_type
@@ -216,15 +273,39 @@ class _ActorRunner:
         td = TensorDict({k.GROUP: TensorDict(group, batch_size=[n])}, batch_size=[],
                         device=self.device)
         with set_exploration_type(self.mode):
-            td = self.actor(td)
+            if self.network is None:
+                td = self.actor(td)
+                action = td.get(k.ACTION)
+            else:
+                td = self.network(td)
+                action = torch.distributions.Categorical(logits=td.get(k.LOGITS)).mode
         self.state = {key[-1]: td.get(("next", *key)) for key in (k.HIDDEN, k.CELL)
                       if ("next", *key) in td.keys(True)}
         gate = td.get(k.GATE, None)
         gate = np.zeros(n, np.float32) if gate is None else gate.reshape(n).cpu().numpy()
-        return td.get(k.ACTION).cpu().numpy(), gate
+        return action.cpu().numpy(), gate
 
     def reset(self):
         self.state = {}
+
+
+def _categorical_network(actor):
+    """The network inside ``actor`` that writes the logits of its ``Categorical`` actions
+    (a :class:`~torchrl.modules.ProbabilisticActor` is that network followed by the
+    distribution module), or None for an actor of another form (it then runs whole)."""
+    from ucmar import keys
+
+    modules = getattr(actor, "module", None)
+    if not isinstance(modules, torch.nn.ModuleList) or len(modules) != 2:
+        return None
+    network, distribution = modules
+    if (getattr(distribution, "distribution_class", None) is not torch.distributions.Categorical
+            or getattr(distribution, "distribution_kwargs", None)
+            or list(getattr(distribution, "in_keys", ())) != [keys.LOGITS]
+            or list(getattr(distribution, "out_keys", ()))[:1] != [keys.ACTION]
+            or keys.LOGITS not in getattr(network, "out_keys", ())):
+        return None
+    return network
 
 
 def _encoder_channels(actor) -> int:

@@ -187,7 +187,11 @@ class AttentionMessenger(_Messenger):
         all pairs come from one ``(N, N)`` matrix product and the messages from the
         weights scattered into an ``(N, N)`` matrix (small matrix products, much faster on
         CPU than gathering ``k`` keys and values per agent); above it, the per-agent gather
-        (linear in ``N``), which is also the one traced by ``torch.export``.
+        (linear in ``N``). A traced program (``torch.export`` with a dynamic ``N``) holds
+        one path for every ``N``, chosen by the slot count: the gather for a fixed ``k``
+        (a top-k selector), the ``(N, N)`` path for ``k = N - 1`` (every agent a candidate:
+        both quadratic then, and this one what eager execution runs up to
+        :data:`DENSE_MAX_AGENTS`).
         """
         draft = self.w_msg(z_obs)
         query = self.w_q(z_obs)
@@ -199,9 +203,11 @@ class AttentionMessenger(_Messenger):
                 raise ValueError("relative_position needs the agents' positions")
             offsets = self.offset_index(position, neighbours)  # (*B, N, k)
             offset_score = offset_scores(query, offsets, self.offset_key)
-        # a traced program (torch.export with a dynamic number of agents) holds the one
-        # path that is valid, and linear in cost, at every N
-        if not traced() and z_obs.shape[-2] <= DENSE_MAX_AGENTS:  # no guard on a traced N
+        if traced():  # no guard on a traced N: a symbolic slot count is k = N - 1
+            dense = not isinstance(neighbours.shape[-1], int)
+        else:
+            dense = z_obs.shape[-2] <= DENSE_MAX_AGENTS
+        if dense:
             all_scores = query @ key.transpose(-1, -2)  # (*B, N, N)
             scores = all_scores.gather(-1, neighbours) + offset_score
             alpha = masked_softmax(scores * scale, mask)
