@@ -192,3 +192,26 @@ def test_bad_overrides_and_options_are_refused_by_name():
         Execution(torch.nn.Identity(), gate_override=OPEN_GATE)
     with pytest.raises(ValueError, match="temperature=0"):
         Execution(torch.nn.Identity(), temperature=0)
+
+
+def test_one_held_out_env_serves_every_method_with_the_instances_of_its_own():
+    """The pipeline evaluates the policy and the references on one env
+    (:func:`~ucmar.evaluation.evaluation_env`): every round re-seeds it, so each method gets
+    the numbers an env of its own gives, a recurrent policy's transforms over it included."""
+    from ucmar.evaluation import AStarPolicy, UniformRandomPolicy, evaluation_env
+
+    torch.manual_seed(1)
+    recurrent = build_policy(comm_preset("ucmar"), replace(MODEL, recurrent="gru"), 7, 3)
+    methods = {"policy": lambda: Execution.of(wide_policy()),
+               "recurrent": lambda: Execution.of(recurrent),
+               "uniform": lambda: Execution(UniformRandomPolicy()),
+               "astar": lambda: Execution(AStarPolicy(ENV.obs_radius))}
+    held_out = dict(episodes=5, num_envs=3, seed=2)
+    shared = evaluation_env(ENV, episodes=5, num_envs=3)
+    for make in methods.values():
+        alone = evaluate_execution(make(), ENV, **held_out).episodes
+        assert_same_episodes(evaluate_execution(make(), ENV, **held_out, env=shared).episodes,
+                             alone)
+    with pytest.raises(ValueError, match=r"env has batch size \(3,\).*needs \(2,\)"):
+        evaluate_execution(Execution(UniformRandomPolicy()), ENV, episodes=5, num_envs=2,
+                           env=shared)

@@ -10,7 +10,9 @@ arguments).
 The instances are fixed by the evaluation seed alone, so every method meets the same
 ones: evaluation round ``r`` re-seeds the env with ``seed * 1_000_003 + r`` on the
 ``eval`` split (disjoint from training, see :func:`ucmar.envs.episode_seed`) and keeps the
-first episode of each of its ``num_envs`` slots.
+first episode of each of its ``num_envs`` slots. Since every round re-seeds it, one env
+(:func:`evaluation_env`, passed as ``env=``) serves several methods and gives each the same
+instances as an env of its own would.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from tensordict.nn import TensorDictModuleBase
 from ucmar import keys
 from ucmar.config import EnvConfig, EvalConfig
 from ucmar.envs.factory import make_env_from_config
+from ucmar.envs.pogema import PogemaEnv
 from ucmar.execution import OWN_GATE, Execution, GateOverride
 from ucmar.metrics import episode_metrics, summarize
 from ucmar.progress import PhaseProgress
@@ -105,32 +108,52 @@ def evaluate_policy(policy, env_cfg: EnvConfig, *, episodes: int = EvalConfig.ep
                     hard_gate=None, core=None, head=None,
                     temperature: float = EvalConfig.temperature,
                     gate_override: GateOverride = OWN_GATE,
-                    progress: bool = False) -> EvalResult:
+                    progress: bool = False, env: PogemaEnv | None = None) -> EvalResult:
     """Run ``policy`` (any TensorDict module writing ``("agents", "action")``) on
     ``episodes`` held-out instances; ``num_agents`` overrides the trained agent count
     (zero-shot scaling). ``hard_gate`` is the student gate to switch to execution mode;
     ``core`` the policy's recurrent core, if any; ``head`` its policy head, whose logits
     are divided by ``temperature`` while sampling (:func:`ucmar.modules.sampling_temperature`);
     ``gate_override`` the executed gate. These make the :class:`~ucmar.execution.Execution`
-    that :func:`evaluate_execution` runs."""
+    that :func:`evaluate_execution` runs (on ``env``, as there)."""
     execution = Execution(policy, gate=hard_gate, core=core, head=head, greedy=greedy,
                           temperature=temperature, gate_override=gate_override)
     return evaluate_execution(execution, env_cfg, episodes=episodes, num_envs=num_envs,
-                              seed=seed, num_agents=num_agents, progress=progress)
+                              seed=seed, num_agents=num_agents, progress=progress, env=env)
+
+
+def evaluation_env(env_cfg: EnvConfig, *, episodes: int = EvalConfig.episodes,
+                   num_envs: int = EvalConfig.num_envs,
+                   num_agents: int | None = None) -> PogemaEnv:
+    """The held-out env that :func:`evaluate_execution` runs ``episodes`` episodes on:
+    ``min(num_envs, episodes)`` slots of ``env_cfg``'s eval split (each round re-seeds it).
+    Build it once and pass it as ``env=`` to evaluate several methods on it."""
+    return make_env_from_config(env_cfg, num_envs=min(num_envs, episodes), seed=0,
+                                split="eval", num_agents=num_agents)
 
 
 def evaluate_execution(execution: Execution, env_cfg: EnvConfig, *,
                        episodes: int = EvalConfig.episodes, num_envs: int = EvalConfig.num_envs,
                        seed: int = EvalConfig.seed, num_agents: int | None = None,
-                       progress: bool = False) -> EvalResult:
+                       progress: bool = False, env: PogemaEnv | None = None) -> EvalResult:
     """Run ``execution`` (:class:`~ucmar.execution.Execution`) on ``episodes`` held-out
     instances of ``env_cfg`` (round ``r`` seeded ``seed * 1_000_003 + r``, see the module
     docstring); ``num_agents`` overrides the env's agent count (zero-shot scaling). Torch's
     RNG is seeded with ``seed`` inside a fork, so sampled actions and gates repeat and the
-    caller's RNG is kept. ``progress``: an ``evaluation`` bar over the episodes."""
+    caller's RNG is kept. ``progress``: an ``evaluation`` bar over the episodes. ``env``:
+    the :func:`evaluation_env` of these arguments, built by the caller (once, for several
+    methods); built here when ``None``."""
     num_envs = min(num_envs, episodes)
-    env = execution.env(make_env_from_config(
-        env_cfg, num_envs=num_envs, seed=0, split="eval", num_agents=num_agents))
+    if env is None:
+        env = evaluation_env(env_cfg, episodes=episodes, num_envs=num_envs,
+                             num_agents=num_agents)
+    elif (tuple(env.batch_size), env.core.split, env.num_agents) != (
+            (num_envs,), "eval", num_agents or env_cfg.num_agents):
+        raise ValueError(f"env has batch size {tuple(env.batch_size)}, split "
+                         f"{env.core.split!r} and {env.num_agents} agents; this evaluation "
+                         f"needs ({num_envs},), 'eval' and {num_agents or env_cfg.num_agents} "
+                         "(build it with evaluation_env)")
+    env = execution.env(env)
     collected: dict[str, list[torch.Tensor]] = {}
     with execution.running(seed) as actor, PhaseProgress(
             "evaluation", episodes, unit="episode", enabled=progress) as bar:

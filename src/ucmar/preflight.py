@@ -8,11 +8,19 @@ building the env's first train and eval instances with
 folder (a folder holding a run is only resumed; a resumed checkpoint must be readable,
 finite and made by the same config). Each failure is a :class:`~ucmar.config.ConfigError`
 or :class:`~ucmar.training.checkpoint.CheckpointError` (exit code 2).
+
+These are the run's only checks: what :func:`check_experiment` returns (a
+:class:`CheckedRun`, the config with the checkpoint it resumes, loaded once) goes to
+:func:`ucmar.pipeline.run_checked` and :func:`ucmar.training.loop.train_checked`, which
+check nothing again. The envs built here are validations, not handed on: they are the
+cheapest env of each split (``num_envs=None``: one instance), while training and
+evaluation build the envs of their own batch sizes.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 from ucmar import run_files
@@ -20,24 +28,30 @@ from ucmar.config import (
     ConfigError,
     EnvConfig,
     ExperimentConfig,
-    as_dict,
     planned_iterations,
     to_dataclass,
     validate,
 )
-from ucmar.run_files import refuse_existing_run
-from ucmar.training.checkpoint import RESUME_SECTIONS, check_compatible, load_checkpoint
+from ucmar.training.checkpoint import resume_state
 from ucmar.training.logging import check_backend
 
 
-def check_experiment(cfg) -> ExperimentConfig:
-    """The validated :class:`ExperimentConfig` of ``cfg``, or the first problem found."""
+@dataclass(frozen=True)
+class CheckedRun:
+    """A run that :func:`check_experiment` passed: its validated config and the checkpoint
+    it resumes (``None``: a fresh run), loaded and checked once."""
+
+    cfg: ExperimentConfig
+    resumed: dict | None
+
+
+def check_experiment(cfg) -> CheckedRun:
+    """``cfg`` validated, with the checkpoint it resumes, or the first problem found."""
     cfg = validate(to_dataclass(cfg))
     check_backend(cfg.logger)
     check_env(cfg.env, train_seed=cfg.seed, eval_seed=cfg.eval.seed)
     check_policy(cfg)
-    check_run_dir(cfg)
-    return cfg
+    return CheckedRun(cfg, resume_state(cfg))  # the run folder, and the checkpoint resumed
 
 
 def check_policy(cfg: ExperimentConfig) -> None:
@@ -69,24 +83,14 @@ def check_env(env: EnvConfig, *, train_seed: int, eval_seed: int) -> None:
         raise ConfigError(f"env: {text}") from exc
 
 
-def check_run_dir(cfg: ExperimentConfig) -> None:
-    """A folder holding a run is only resumed, with a checkpoint of the same config."""
-    run_dir = Path(cfg.run_dir)
-    refuse_existing_run(run_dir, cfg.resume)
-    checkpoint = run_dir / run_files.CHECKPOINT
-    if cfg.resume and checkpoint.is_file():
-        state = load_checkpoint(checkpoint)
-        check_compatible(state["config"], as_dict(cfg), RESUME_SECTIONS, "the resumed run")
-
-
-def finished_run_summary(cfg: ExperimentConfig) -> dict | None:
-    """The ``results.json`` of a run that ``cfg`` resumes and that had finished (its
+def finished_run_summary(run: CheckedRun) -> dict | None:
+    """The ``results.json`` of a run that ``run`` resumes and that had finished (its
     checkpoint covers every iteration), else ``None``: such a run has nothing to redo."""
-    run_dir = Path(cfg.run_dir)
-    results, checkpoint = run_dir / run_files.RESULTS_JSON, run_dir / run_files.CHECKPOINT
-    if not (cfg.resume and results.is_file() and checkpoint.is_file()):
+    cfg, resumed = run.cfg, run.resumed
+    results = Path(cfg.run_dir) / run_files.RESULTS_JSON
+    if resumed is None or not results.is_file():
         return None
-    if load_checkpoint(checkpoint)["iteration"] < planned_iterations(cfg.algo):
+    if resumed["iteration"] < planned_iterations(cfg.algo):
         return None
     with open(results) as fh:
         return json.load(fh)

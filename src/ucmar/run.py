@@ -41,14 +41,14 @@ def main(cfg: DictConfig) -> float:
     debug = hydra_app.mark_entered()
     from ucmar.preflight import check_experiment
 
-    experiment = run_command(lambda: check_experiment(cfg), debug=debug,
-                             on_failure=hydra_app.remove_new_folders)
+    checked = run_command(lambda: check_experiment(cfg), debug=debug,
+                          on_failure=hydra_app.remove_new_folders)
 
     def record_and_run() -> dict:
-        from ucmar.pipeline import run_experiment
+        from ucmar.pipeline import run_checked
 
         hydra_app.write_hydra_record(Path(HydraConfig.get().runtime.output_dir), cfg)
-        return run_experiment(experiment, checked=True)  # checked above, once
+        return run_checked(checked)  # checked above, once: nothing is checked again
 
     results = run_command(record_and_run, debug=debug)
     return results["eval"]["success_rate"][0]

@@ -10,8 +10,9 @@ Names (relative to the run directory)::
     eval_episodes.csv    one row per (policy, held-out episode)
     policy.pt            the decentralised actor alone
     diverged.json        written only when training diverged: the iteration and the cause
-    figures/map.png, figures/training_curves.png
-    policy.pt2, figures/episode.gif   (written by :mod:`ucmar.integrations.run_outputs`)
+    policy.pt2           the actor as a torch.export program (not for a recurrent actor)
+    figures/map.png, figures/training_curves.png, figures/episode.gif
+    (policy.pt, policy.pt2 and figures/ are written by :mod:`ucmar.integrations.run_outputs`)
     .hydra/              Hydra's record of the command (written once, by ``ucmar.run``)
 
 Writing: every file is written atomically (:func:`write_bytes`): a temporary file

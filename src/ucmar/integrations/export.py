@@ -1,6 +1,6 @@
 """A standalone ``policy.pt2``: the decentralised actor as a ``torch.export`` program.
 
-``policy.pt`` (see :func:`ucmar.pipeline.export_actor`) is a pickled TorchRL actor and
+``policy.pt`` (:func:`ucmar.integrations.run_outputs.export_actor`) is a pickled actor and
 needs ucmar, torchrl and tensordict to load. ``policy.pt2`` needs torch alone::
 
     import torch

@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ucmar.config import as_dict
 from ucmar.errors import BadInputError, DivergedError
-from ucmar.run_files import CHECKPOINT, write_bytes
+from ucmar.run_files import CHECKPOINT, refuse_existing_run, write_bytes
 
 CHECKPOINT_NAME = CHECKPOINT
 FORMAT_VERSION = 1
@@ -107,6 +108,24 @@ def check_compatible(saved: dict, current: dict, sections=MODEL_SECTIONS, what="
     if diffs:
         raise CheckpointError("the checkpoint was made with another config:\n  "
                               + "\n  ".join(diffs))
+
+
+def resume_state(cfg) -> dict | None:
+    """The checkpoint that ``cfg`` (an :class:`~ucmar.config.ExperimentConfig`) resumes,
+    loaded and checked, or ``None`` for a fresh run: a folder holding a run is only resumed
+    (:func:`~ucmar.run_files.refuse_existing_run`, a :class:`~ucmar.config.ConfigError`),
+    and a resumed ``checkpoint.pt`` must be readable, finite (:func:`load_checkpoint`) and
+    made by the same config (:func:`check_compatible` on :data:`RESUME_SECTIONS`). The one
+    check of a run folder: ``ucmar.preflight`` and :func:`ucmar.training.loop.train` call it,
+    and the loop takes the state it returned."""
+    run_dir = Path(cfg.run_dir)
+    refuse_existing_run(run_dir, cfg.resume)
+    path = run_dir / CHECKPOINT_NAME
+    if not (cfg.resume and path.is_file()):
+        return None
+    state = load_checkpoint(path)
+    check_compatible(state["config"], as_dict(cfg), RESUME_SECTIONS, "the resumed run")
+    return state
 
 
 def _diff(a: dict, b: dict, prefix=""):

@@ -37,11 +37,9 @@ from ucmar.training import imitation, minibatches
 from ucmar.training.advantages import penalise_communication
 from ucmar.training.checkpoint import (
     CHECKPOINT_NAME,
-    RESUME_SECTIONS,
     CheckpointError,
-    check_compatible,
-    load_checkpoint,
     non_finite_entries,
+    resume_state,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -56,28 +54,35 @@ class NonFiniteLossError(DivergedError):
     is kept and no bad one is written."""
 
 
-def setup(cfg, *, checked: bool = False) -> tuple[ExperimentConfig, Path]:
-    """Validate the config (unless ``checked``: an :class:`ExperimentConfig` that
-    :func:`ucmar.preflight.check_experiment` returned) and make the run directory."""
-    if not checked:
-        cfg = validate(to_dataclass(cfg))
-        check_backend(cfg.logger)
-    run_dir = Path(cfg.run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    return cfg, run_dir
+def check_training(cfg) -> tuple[ExperimentConfig, dict | None]:
+    """What :func:`train` checks before any work: the config
+    (:func:`ucmar.config.validate`), the logger backend and the run folder with the
+    checkpoint it resumes (:func:`~ucmar.training.checkpoint.resume_state`). Returns the
+    validated config and that checkpoint (``None``: a fresh run). ``python -m ucmar.run``
+    checks all of this, and the env and the policy, once in
+    :func:`ucmar.preflight.check_experiment` and then calls :func:`train_checked`."""
+    cfg = validate(to_dataclass(cfg))
+    check_backend(cfg.logger)
+    return cfg, resume_state(cfg)
 
 
 def train(cfg) -> tuple[Policy, dict]:
     """Train one strategy; returns the policy and the last logged row.
 
-    Writes into ``cfg.run_dir``: ``config.yaml``, ``metrics.csv`` (one row per iteration)
-    and ``checkpoint.pt`` (every ``checkpoint_every`` iterations and at the end).
+    Checks ``cfg`` first (:func:`check_training`), then :func:`train_checked`. Writes into
+    ``cfg.run_dir``: ``config.yaml``, ``metrics.csv`` (one row per iteration) and
+    ``checkpoint.pt`` (every ``checkpoint_every`` iterations and at the end).
     """
-    return train_prepared(*setup(cfg))
+    cfg, resumed = check_training(cfg)
+    return train_checked(cfg, resumed=resumed)
 
 
-def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
-    """:func:`train` on a config and run directory that :func:`setup` returned."""
+def train_checked(cfg: ExperimentConfig, *, resumed: dict | None) -> tuple[Policy, dict]:
+    """:func:`train` on a config that was checked (:func:`check_training` or
+    :func:`ucmar.preflight.check_experiment`), with the checkpoint that check loaded
+    (``resumed``; ``None``: a fresh run). Nothing is checked or loaded again."""
+    run_dir = Path(cfg.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
     algo = cfg.algo
     say = print if cfg.logger.progress else None
     apply_threads(cfg.num_threads, say=say)
@@ -105,11 +110,8 @@ def train_prepared(cfg: ExperimentConfig, run_dir: Path) -> tuple[Policy, dict]:
     frames_per_batch = algo.num_envs * algo.rollout_steps
     iterations = planned_iterations(algo)
     start, checkpoint_path = 0, run_dir / CHECKPOINT_NAME
-    run_files.refuse_existing_run(run_dir, cfg.resume)
-    state = None
-    if cfg.resume and checkpoint_path.is_file():
-        state = load_checkpoint(checkpoint_path)
-        check_compatible(state["config"], as_dict(cfg), RESUME_SECTIONS, "the resumed run")
+    state = resumed
+    if state is not None:
         policy.load_state_dict(state["policy"])
         optimiser.load_state_dict(state["optimiser"])
         start = state["iteration"]
@@ -264,5 +266,5 @@ def rollout_stats(batch) -> dict[str, float]:
     return out
 
 
-__all__ = ["CheckpointError", "NonFiniteLossError", "rollout_stats", "setup", "train",
-           "train_prepared"]
+__all__ = ["CheckpointError", "NonFiniteLossError", "check_training", "rollout_stats", "train",
+           "train_checked"]
