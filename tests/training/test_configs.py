@@ -97,6 +97,14 @@ def test_benchmark_preset_clones_the_planner_alone_with_sender_offsets(comm):
     imitation = cfg.algo.imitation
     assert (imitation.episodes, imitation.epochs, cfg.algo.total_frames) == (1000, 8, 0)
     assert (cfg.comm.name, cfg.comm.relative_position, cfg.comm.selector.top_k) == (comm, 5, None)
+    # cloned from LaCAM, with one aggregation round of the student at 64 agents
+    assert (imitation.expert, imitation.rounds, imitation.round_agents) == ("lacam", 1, [64])
+
+
+def test_the_mazes_preset_clones_lacam_without_aggregation():
+    cfg = validate(to_dataclass(compose_cfg(["+experiment=pogema_benchmark_mazes", "run_dir=."])))
+    assert (cfg.env.family, cfg.env.num_agents) == ("benchmark_mazes", 16)
+    assert (cfg.algo.imitation.expert, cfg.algo.imitation.rounds) == ("lacam", 0)
 
 
 @pytest.mark.parametrize("comm", sorted(p.stem for p in (CONF / "comm").glob("*.yaml")))

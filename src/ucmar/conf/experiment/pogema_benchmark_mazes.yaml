@@ -14,3 +14,6 @@ env:
 algo:
   imitation:
     expert: lacam
+    # no aggregation round: LaCAM solves none of the 48-64-agent mazes measured, so it has
+    # few labels to give there, and the round was not validated on Mazes
+    rounds: 0

@@ -10,15 +10,18 @@
 # env.observation=pogema gives back the paper's observation.
 # PogemaAgent builds the channels inside plain pogema_v0 (docs/deployment.md).
 #
-# Training is behaviour cloning of prioritised planning (algo.imitation, beyond the paper;
-# docs/results.md; the runs: docs/experiment-log.md, "Imitation of prioritised planning"): 1000 planner-solved episodes, 8
-# epochs, no PPO after it (algo.total_frames=0: PPO's per-agent reward undid the cloned
-# coordination), about 9 minutes per run on this 2-core machine. The messages carry the
+# Training is behaviour cloning of LaCAM (algo.imitation.expert=lacam, ucmar.envs.lacam;
+# beyond the paper; docs/results.md, "Scale"): 1000 planner-solved episodes at 32 agents,
+# 8 epochs, then one round of data aggregation (algo.imitation.rounds=1: the student plays
+# 64 episodes at 64 agents, LaCAM labels every 4th state it reached, 2 more epochs over all
+# the data), no PPO after it (algo.total_frames=0: PPO's per-agent reward undid the cloned
+# coordination). LaCAM solves every 64-agent instance measured where prioritised planning
+# solves 0.6; on 128 report maps the LaCAM clone beat the prioritised one at 32 and 64
+# agents, and the aggregation round added CSR@64 (docs/results.md). The messages carry the
 # sender's offset (comm.relative_position=5) and ucmar reads every agent within its radius
-# (comm.selector.top_k=null); both moot for comm=none. With them the cloned ucmar and
-# always-on policies meet CSR >= 0.9 at 8 agents and >= 0.5 at 32 on every seed; cloned
-# none does not. The PPO preset of before (docs/results.md): algo.imitation.episodes=0
-# algo.total_frames=100000 comm.relative_position=null comm.selector.top_k=4.
+# (comm.selector.top_k=null); both moot for comm=none. The preset of before:
+# algo.imitation.expert=prioritised algo.imitation.rounds=0; the PPO preset of before:
+# algo.imitation.episodes=0 algo.total_frames=100000 comm.relative_position=null comm.selector.top_k=4.
 defaults:
   - override /comm: ucmar
 env:
@@ -40,3 +43,9 @@ algo:
   imitation:
     episodes: 1000
     epochs: 8
+    expert: lacam
+    rounds: 1
+    round_episodes: 64
+    round_agents: [64]
+    round_epochs: 2
+    round_stride: 4
