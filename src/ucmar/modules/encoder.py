@@ -63,7 +63,7 @@ class ObservationEncoder(TensorDictModuleBase):
         in_channels: int = OBSERVATION_CHANNELS[EnvConfig.observation],
         obs_size: int = 2 * EnvConfig.obs_radius + 1,
         d: int = ModelConfig.hidden,
-        channels: int = 32,  # differs from ModelConfig.conv_channels (16); build_actor passes it
+        channels: int = ModelConfig.conv_channels,
         kind: str = ModelConfig.encoder,
         *,
         in_keys: Sequence[NestedKey] = (keys.OBSERVATION, keys.ACTIVE),
