@@ -44,7 +44,7 @@ from ucmar.envs.maps import generate
 from ucmar.integrations.benchmark_files import PROTOCOL
 from ucmar.integrations.export import export_policy
 from ucmar.integrations.pogema import PogemaAgent
-from ucmar.pipeline import export_actor
+from ucmar.integrations.run_outputs import export_actor
 
 PRESET = "+experiment=pogema_benchmark_random"
 COLUMNS = ("pogema", "obs+guidance", "forward", "total", "CPU")
