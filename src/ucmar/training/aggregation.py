@@ -70,12 +70,13 @@ def student_episodes(policy, cfg: ExperimentConfig, *, round_index: int, num_age
             obstacles = [env.instance(b).obstacles for b in range(num_envs)]
             live = torch.ones(num_envs, dtype=torch.bool)
             live[batch:] = False  # slots past the episodes asked for play but are not kept
-            steps, rewards, lives, marks = [], [], [], []
+            steps, rewards, lives, marks = [], [], [], []  # steps, marks: asked steps only
             for t in range(horizon):
                 td = actor(td)
-                expert = torch.zeros(td.get(keys.ACTIVE).shape, dtype=torch.int64)
-                mark = torch.zeros(num_envs, dtype=torch.bool)
+                lives.append(live.clone())
                 if t % icfg.round_stride == 0:
+                    expert = torch.zeros(td.get(keys.ACTIVE).shape, dtype=torch.int64)
+                    mark = torch.zeros(num_envs, dtype=torch.bool)
                     position, goal = td.get(keys.POSITION).numpy(), td.get(keys.GOAL).numpy()
                     for b in np.flatnonzero(live.numpy()):
                         asked += 1
@@ -86,9 +87,8 @@ def student_episodes(policy, cfg: ExperimentConfig, *, round_index: int, num_age
                         if plan.all_solved:
                             expert[b] = torch.from_numpy(plan.actions()[:, 0])
                             mark[b] = True
-                steps.append(step_record(td, expert))
-                lives.append(live.clone())
-                marks.append(mark)
+                    steps.append(step_record(td, expert))
+                    marks.append(mark)
                 nxt = env.step(td).get("next")
                 rewards.append(nxt.get(keys.REWARD).squeeze(-1))
                 done = nxt.get(keys.TEAM_DONE).squeeze(-1)
@@ -98,10 +98,10 @@ def student_episodes(policy, cfg: ExperimentConfig, *, round_index: int, num_age
                 if not live.any():
                     break
             played += batch
-            block = torch.stack(steps)  # (T, B, N)
-            block.set(keys.VALUE_TARGET, discounted_returns(
-                rewards, torch.stack(lives), cfg.algo.gamma).unsqueeze(-1))
-            keep = torch.stack(marks)  # (T, B): the expert labelled the step
+            block = torch.stack(steps)  # (T', B, N): every round_stride-th step
+            returns = discounted_returns(rewards, torch.stack(lives), cfg.algo.gamma)
+            block.set(keys.VALUE_TARGET, returns[::icfg.round_stride].unsqueeze(-1))
+            keep = torch.stack(marks)  # (T', B): the expert labelled the step
             labelled += int(keep.sum())
             chunks.append(compact(block[keep]))
             bar.update(batch, round=round_index, solved=solved / played)

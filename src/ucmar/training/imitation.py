@@ -362,24 +362,33 @@ def demonstrations(cfg: ExperimentConfig, *, sink: Sink | None = None) -> tuple[
     holds them, else planned (with a ``demonstrations`` bar) and cached. The global RNGs
     are left as they were, so what follows draws the same numbers either way."""
     icfg = cfg.algo.imitation
-    cache = DemonstrationCache(icfg.cache) if icfg.cache else None
-    key = demonstration_key(cfg)
+
+    def plan() -> tuple[TensorDict, dict]:
+        saved = rng_state()
+        try:
+            with PhaseProgress("demonstrations", icfg.episodes, unit="episode", sink=sink,
+                               enabled=cfg.logger.progress) as bar:
+                return collect_demonstrations(
+                    cfg.env, icfg.episodes, seed=cfg.seed, gamma=cfg.algo.gamma,
+                    attempts=icfg.attempts, num_envs=cfg.algo.num_envs, progress=bar,
+                    expert=icfg.expert)
+        finally:
+            set_rng_state(saved)
+
+    return cached(icfg.cache, demonstration_key(cfg), plan)
+
+
+def cached(root: str | None, key: dict, make: Callable[[], tuple[TensorDict, dict]]
+           ) -> tuple[TensorDict, dict]:
+    """The data of ``key`` from the :class:`DemonstrationCache` under ``root`` where it holds
+    them, else ``make()``'s, saved there; ``root`` None: ``make()``'s, kept nowhere."""
+    cache = DemonstrationCache(root) if root else None
     found = cache.load(key) if cache is not None else None
-    if found is not None:
-        return found
-    saved = rng_state()
-    try:
-        with PhaseProgress("demonstrations", icfg.episodes, unit="episode", sink=sink,
-                           enabled=cfg.logger.progress) as bar:
-            demos, summary = collect_demonstrations(
-                cfg.env, icfg.episodes, seed=cfg.seed, gamma=cfg.algo.gamma,
-                attempts=icfg.attempts, num_envs=cfg.algo.num_envs, progress=bar,
-                expert=icfg.expert)
-    finally:
-        set_rng_state(saved)
-    if cache is not None:
-        cache.save(key, demos, summary)
-    return demos, summary
+    if found is None:
+        found = make()
+        if cache is not None:
+            cache.save(key, *found)
+    return found
 
 
 def agent_counts(cfg: ExperimentConfig) -> list[int]:
@@ -427,13 +436,8 @@ def demonstration_sets(cfg: ExperimentConfig, *, sink: Sink | None = None
 
 def policy_digest(policy: Policy) -> str:
     """A SHA-256 digest of ``policy``'s parameters and buffers (what a round's student
-    episodes depend on, besides the config)."""
-    h = hashlib.sha256()
-    for name, t in sorted(policy.state_dict().items()):
-        t = t.detach().contiguous().cpu()
-        h.update(f"{name}:{t.dtype}:{tuple(t.shape)};".encode())
-        h.update(t.view(torch.uint8).numpy().data if t.numel() else b"")
-    return h.hexdigest()[:20]
+    episodes depend on, besides the config): :func:`_digest` of its state dict."""
+    return _digest({name: t.cpu() for name, t in policy.state_dict().items()})[:20]
 
 
 def round_key(cfg: ExperimentConfig, round_index: int, num_agents: int, digest: str) -> dict:
@@ -452,17 +456,12 @@ def round_sets(policy: Policy, cfg: ExperimentConfig, round_index: int, digest: 
     them (``digest``: the policy they came from), with their label masks; and a summary
     (the student's share solved and the states labelled, over the counts)."""
     icfg = cfg.algo.imitation
-    cache = DemonstrationCache(icfg.cache) if icfg.cache else None
     sets, solved, labelled = [], [], 0
     for n in icfg.round_agents or agent_counts(cfg):
-        key = round_key(cfg, round_index, n, digest)
-        found = cache.load(key) if cache is not None else None
-        if found is None:
-            found = student_episodes(policy, cfg, round_index=round_index, num_agents=n,
-                                     sink=sink)
-            if cache is not None:
-                cache.save(key, *found)
-        data, summary = found
+        data, summary = cached(
+            icfg.cache, round_key(cfg, round_index, n, digest),
+            lambda n=n: student_episodes(policy, cfg, round_index=round_index, num_agents=n,
+                                         sink=sink))
         data, _ = with_labels(data, cfg, salt=1000 * round_index + n)
         sets.append(data)
         solved.append(summary["student_solved"])

@@ -86,7 +86,6 @@ def cloned_mask(demos: TensorDict, *, goal_wait_cap: float | None = None,
             flat = keep.reshape(-1).clone()
             flat[dropped] = False
             keep = flat.reshape(keep.shape)
-        summary["goal_wait_share"] = float((goal_waits(demos) & keep).sum()) / max(
-            int(keep.sum()), 1)
+        summary["goal_wait_share"] = float((waits & keep).sum()) / max(int(keep.sum()), 1)
     summary["cloned"] = int(keep.sum())
     return keep, summary
