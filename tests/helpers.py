@@ -3,6 +3,7 @@
 from dataclasses import replace
 
 import torch
+import yaml
 
 from ucmar.config import (
     AlgoConfig,
@@ -60,3 +61,18 @@ def untrained_checkpoint(folder, strategy):
     save_checkpoint(folder / "checkpoint.pt", policy=policy.state_dict(), config=as_dict(cfg),
                     iteration=0)
     return cfg
+
+
+def tiny_benchmark_file(folder):
+    """``folder/tiny.yaml``: a POGEMA-benchmark experiment file over two small maps
+    (``room``, ``open``), seeds 0 and 1, 2 and 3 agents, 12 steps."""
+    folder.mkdir()
+    maps = {"room": ".........\n.........\n....#....\n.........\n.........",
+            "open": "......\n......\n......\n......"}
+    (folder / "maps.yaml").write_text(yaml.safe_dump(maps))
+    environment = {"on_target": "nothing", "max_episode_steps": 12, "collision_system": "soft",
+                   "seed": {"grid_search": [0, 1]}, "num_agents": {"grid_search": [2, 3]},
+                   "map_name": {"grid_search": ["room", "open"]}}
+    path = folder / "tiny.yaml"
+    path.write_text(yaml.safe_dump({"environment": environment}))
+    return path

@@ -9,7 +9,7 @@ import subprocess
 import sys
 
 import pytest
-import yaml
+from helpers import tiny_benchmark_file
 
 from ucmar.analysis import gate_control as G
 from ucmar.config import ConfigError
@@ -101,21 +101,8 @@ def test_env_overrides_and_one_action_kind(checkpoints, tmp_path):
     assert max(r["episode_length"] for r in s["rows"]) <= 8
 
 
-def write_benchmark(folder):
-    folder.mkdir()
-    maps = {"room": ".........\n.........\n....#....\n.........\n.........",
-            "open": "......\n......\n......\n......"}
-    (folder / "maps.yaml").write_text(yaml.safe_dump(maps))
-    environment = {"on_target": "nothing", "max_episode_steps": 12, "collision_system": "soft",
-                   "seed": {"grid_search": [0, 1]}, "num_agents": {"grid_search": [2, 3]},
-                   "map_name": {"grid_search": ["room", "open"]}}
-    path = folder / "tiny.yaml"
-    path.write_text(yaml.safe_dump({"environment": environment}))
-    return path
-
-
 def test_a_benchmark_file_scores_isr_and_csr_per_instance(checkpoints, tmp_path):
-    path = write_benchmark(tmp_path / "bench")
+    path = tiny_benchmark_file(tmp_path / "bench")
     s = G.main([f"checkpoint={checkpoints['always']}", f"benchmark={path}", "num_envs=4",
                 "benchmark_agents=3", "actions=sampled", f"out={tmp_path / 'out'}"])
     modes = by_mode(s["rows"], "sampled")
