@@ -189,6 +189,9 @@ class AlgoConfig:
     beta_e: float = 0.01  # entropy bonus weight
     entropy_schedule: str = "constant"  # constant | linear: beta_e decays to 0 over the run
     comm_penalty: float = 0.0  # lambda of Eq. 12, per open gate per agent-step
+    # kickstarting: the weight of KL(pi_clone || pi) over PPO's minibatches, pi_clone the
+    # policy as cloning left it (ucmar.losses.kickstart); 0: no such term
+    beta_clone: float = 0.0
     # quantile Huber threshold, in return units; small, so that the heads learn quantiles
     # (kappa = 1 with returns of order 1 keeps the loss quadratic: expectiles, biased mean)
     kappa: float = 0.05

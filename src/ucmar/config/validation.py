@@ -126,8 +126,11 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
                  "comm.teacher.eta", "eval.temperature", "algo.imitation.lr"):
         if not _get(cfg, path) > 0:
             bad(path, _get(cfg, path), "a number > 0")
+    if cfg.algo.beta_clone and not (episodes and cfg.algo.total_frames):
+        bad("algo.beta_clone", cfg.algo.beta_clone, "0 without PPO after cloning (it needs "
+            "algo.imitation.episodes > 0 and algo.total_frames > 0)")
     for path in ("algo.beta_v", "algo.beta_g", "algo.beta_c", "algo.beta_e", "algo.comm_penalty",
-                 "comm.teacher.eps", "env.reward.neighbour_weight"):
+                 "algo.beta_clone", "comm.teacher.eps", "env.reward.neighbour_weight"):
         if not _get(cfg, path) >= 0:
             bad(path, _get(cfg, path), "a number >= 0")
     if cfg.algo.num_envs * cfg.algo.rollout_steps < cfg.algo.minibatches:

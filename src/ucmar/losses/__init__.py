@@ -1,8 +1,10 @@
 """ucmar's losses: :class:`UcmarLoss` (Eq. 36, a TorchRL ``ClipPPOLoss``), its value estimator,
 the gate teacher (Eq. 24-31, 38), the quantile critic loss (Eq. 37) and
-:class:`CloningLoss`, behaviour cloning of an expert (a TorchRL ``LossModule``)."""
+:class:`CloningLoss`, behaviour cloning of an expert, and :class:`KickstartLoss`, the KL to a
+frozen reference policy during PPO (TorchRL ``LossModule`` s)."""
 
 from ucmar.losses.cloning import CloningLoss
+from ucmar.losses.kickstart import KickstartLoss
 from ucmar.losses.objective import UcmarLoss
 from ucmar.losses.quantile import (
     quantile_critic_loss,
@@ -26,6 +28,7 @@ from ucmar.losses.value import OnePassGAE
 __all__ = [
     "TARGETS",
     "CloningLoss",
+    "KickstartLoss",
     "OnePassGAE",
     "TeacherGateLoss",
     "UcmarLoss",

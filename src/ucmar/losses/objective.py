@@ -57,6 +57,7 @@ from torchrl.objectives.utils import ValueEstimators, default_value_kwargs
 
 from ucmar import keys
 from ucmar.config import AlgoConfig, TeacherConfig
+from ucmar.losses.kickstart import KickstartLoss
 from ucmar.losses.quantile import quantile_critic_loss
 from ucmar.losses.teacher import TeacherGateLoss
 from ucmar.losses.value import OnePassGAE
@@ -135,7 +136,8 @@ class UcmarLoss(ClipPPOLoss):
     ``(M, N, 1)``, written by :attr:`value_estimator` on the rollout.
 
     Returns a TensorDict with ``loss_objective``, ``loss_critic``, ``loss_entropy``,
-    ``loss_gate``, ``loss_comm`` (each already weighted; :meth:`total` sums them) and
+    ``loss_gate``, ``loss_comm`` and, with ``kickstart``, ``loss_kickstart`` (each already
+    weighted; :meth:`total` sums them) and
     detached diagnostics (``entropy``, ``clip_fraction``, ``kl_approx``,
     ``value_uncertainty``, ``gate_prob``, and for the teacher ``entropy_reduction``,
     ``gate_target``), each a mean over the active agent-steps.
@@ -159,6 +161,8 @@ class UcmarLoss(ClipPPOLoss):
         value_network: what the value estimator runs on observations (``Policy.value``,
             ``trunk -> critic``); None: the actor's modules before its distribution, then
             the critic.
+        kickstart: a :class:`~ucmar.losses.kickstart.KickstartLoss`, the KL to a frozen
+            reference policy (``algo.beta_clone``: the cloned one), or None (no such term).
         clip_epsilon: PPO clip range.
         beta_v, beta_g, beta_c, beta_e: the weights of Eq. 36.
         kappa: quantile Huber threshold (Eq. 37).
@@ -204,6 +208,7 @@ class UcmarLoss(ClipPPOLoss):
                  critic_network: TensorDictModuleBase, *,
                  teacher: TeacherGateLoss | None = None,
                  value_network: TensorDictModuleBase | None = None,
+                 kickstart: KickstartLoss | None = None,
                  clip_epsilon: float = AlgoConfig.clip_epsilon,
                  beta_v: float = AlgoConfig.beta_v, beta_g: float = AlgoConfig.beta_g,
                  beta_c: float = AlgoConfig.beta_c, beta_e: float = AlgoConfig.beta_e,
@@ -220,6 +225,10 @@ class UcmarLoss(ClipPPOLoss):
         self.teacher = teacher
         # the recurrent cores, run through time on (M, L) minibatches (none: feed-forward)
         self.cores = [m for m in actor_network.modules() if isinstance(m, RecurrentCore)]
+        if kickstart is not None and self.cores:
+            raise ValueError("kickstart needs a feed-forward actor (the reference would need "
+                             "its own recurrent state through time)")
+        self.kickstart = kickstart
         if beta_g_half_life is not None and not beta_g_half_life > 0:
             raise ValueError(f"beta_g_half_life={beta_g_half_life!r} is not valid; expected "
                              "a number of frames > 0, or None for a constant beta_g")
@@ -319,6 +328,8 @@ class UcmarLoss(ClipPPOLoss):
         out = out.exclude(*_UNMASKED_DIAGNOSTICS)
         out.update(self._active_diagnostics(actor_pass))
         out.update(self.loss_gate(filled))
+        if self.kickstart is not None:
+            out.update(self.kickstart(filled))
         return out
 
     @torch.no_grad()

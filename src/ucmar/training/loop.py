@@ -28,7 +28,7 @@ from ucmar.config import (
 )
 from ucmar.envs.factory import make_env_from_config, with_policy_transforms
 from ucmar.errors import DivergedError
-from ucmar.losses import UcmarLoss
+from ucmar.losses import KickstartLoss, UcmarLoss
 from ucmar.masking import masked_mean
 from ucmar.metrics import TASK_METRICS, episode_metrics, message_degree, message_statistics
 from ucmar.modules.policy import Policy
@@ -124,10 +124,13 @@ def train_checked(cfg: ExperimentConfig, *, resumed: dict | None) -> tuple[Polic
                          yaml.safe_dump(as_dict(cfg), sort_keys=False))
 
     def checkpoint(iterations_done: int, frames: int, cloned: imitation.CloningState) -> None:
+        reference = ({"reference": loss_fn.kickstart.reference.state_dict()}
+                     if loss_fn.kickstart is not None else {})
         save_checkpoint(checkpoint_path, policy=policy.state_dict(),
                         optimiser=optimiser.state_dict(), iteration=iterations_done,
                         frames=frames, config=as_dict(cfg), imitation=cloned.as_dict(),
-                        env_schedule=base_env.core.schedule(), env=base_env.describe())
+                        env_schedule=base_env.core.schedule(), env=base_env.describe(),
+                        **reference)
 
     logger = RunLogger(cfg.logger, run_dir, as_dict(cfg), start_iteration=start,
                        total_frames=iterations * frames_per_batch,
@@ -149,6 +152,10 @@ def train_checked(cfg: ExperimentConfig, *, resumed: dict | None) -> tuple[Polic
             if iterations == 0:  # algo.total_frames=0: the cloned policy is the result
                 return policy, {"iteration": -1, "frames": 0}
         finished_cloning = imitation.CloningState(done=True)
+        if algo.beta_clone:  # kickstarting: PPO stays near the policy as cloning left it
+            loss_fn.kickstart = KickstartLoss(policy.actor, algo.beta_clone)
+            if state is not None and "reference" in state:  # a resumed PPO: the same one
+                loss_fn.kickstart.reference.load_state_dict(state["reference"])
         # the RNGs PPO starts from: a checkpoint's, or after cloning the ones it left (so
         # that a run resumed from the cloning's last checkpoint goes on identically)
         resume_rng = state["rng"] if state is not None else (
