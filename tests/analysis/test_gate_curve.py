@@ -74,7 +74,8 @@ def test_a_second_call_plays_only_the_points_it_lacks(setup, tmp_path, monkeypat
         return real(run, execution)
 
     monkeypatch.setattr(C, "play", counting)
-    C.main(args(setup, tmp_path, taus="0.5,1"))
+    bench = setup[1]
+    C.main(args(setup, tmp_path, taus="0.5,1", benchmark=f"{bench.parent}/./{bench.name}"))
     assert len(played) == 2 * 2  # tau=0.5 and its control, for each of the two checkpoints
     assert set(points(tmp_path, "seed_a")) == {"p=0", "p=1", "tau=1", "tau=1 random",
                                                "tau=0.5", "tau=0.5 random"}
