@@ -191,3 +191,33 @@ def test_seeds_are_summarised_with_paired_differences_per_agent_count(tmp_path):
     assert "| sampled | 32 | CSR | 0.750" in S.markdown(rows)
     with pytest.raises(ValueError, match="holds no gate_control_episodes.csv"):
         S.read_seed(tmp_path / "missing")
+
+
+def test_seeds_of_env_episodes_are_summarised_on_sr_and_es(tmp_path):
+    """Held-out env episodes (no benchmark file): SR and ES, no agent count. Two seeds of
+    three episodes: own SR 1, 0.5, 1 / 0.5, 0.5, 1 against random 0.5, 0.5, 1 / 0.5, 0, 1;
+    own - random is +1/6 in each seed."""
+    from ucmar.analysis import gate_control_seeds as S
+
+    def write(folder, own, random):
+        folder.mkdir()
+        with open(folder / G.EPISODES_CSV, "w", newline="") as fh:
+            w = csv.DictWriter(fh, ["actions", "mode", "episode", "success_rate",
+                                    "episode_success", "gate_rate",
+                                    "messages_per_agent_step"])
+            w.writeheader()
+            for mode, values in (("own", own), ("random", random)):
+                for j, v in enumerate(values):
+                    w.writerow({"actions": "greedy", "mode": mode, "episode": j,
+                                "success_rate": v, "episode_success": float(v == 1.0),
+                                "gate_rate": 0.4, "messages_per_agent_step": 1.0})
+
+    write(tmp_path / "s0", [1.0, 0.5, 1.0], [0.5, 0.5, 1.0])
+    write(tmp_path / "s1", [0.5, 0.5, 1.0], [0.5, 0.0, 1.0])
+    rows = S.summarise([S.read_seed(tmp_path / "s0"), S.read_seed(tmp_path / "s1")])
+    sr = next(r for r in rows if r["metric"] == "success_rate")
+    assert (sr["agents"], sr["seeds"], sr["instances"]) == ("-", 2, 3)
+    assert sr["own-random"][0] == pytest.approx(1 / 6)
+    es = next(r for r in rows if r["metric"] == "episode_success")
+    assert es["own"][0] == pytest.approx(0.5) and es["random"][0] == pytest.approx(1 / 3)
+    assert not any(r["metric"] == "CSR" for r in rows)

@@ -3,11 +3,13 @@ random-gate control of several training seeds in one table, per kind of actions 
 count.
 
 Each ``DIR`` is one output of :mod:`ucmar.analysis.gate_control` (its
-``gate_control_episodes.csv``), one training seed each, all on the same instances. For
-every metric the table gives each mode's mean and the differences own-minus-random and
-own-minus-open, paired by instance within each seed; every interval is the 95% bootstrap
-over seeds and instances of :func:`ucmar.metrics.seed_map_bootstrap` (seeds drawn with
-replacement, then each seed's instances).
+``gate_control_episodes.csv``), one training seed each, all on the same instances: a
+benchmark file's (metrics ISR and CSR, per agent count) or the held-out episodes of the
+checkpoints' env (SR and ES; the agent count is then shown as ``-``). For every metric the
+table gives each mode's mean and the differences own-minus-random and own-minus-open,
+paired by instance within each seed; every interval is the 95% bootstrap over seeds and
+instances of :func:`ucmar.metrics.seed_map_bootstrap` (seeds drawn with replacement, then
+each seed's instances).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from ucmar.analysis.gate_control import EPISODES_CSV
 from ucmar.metrics import seed_map_bootstrap
 
 METRICS = ("ISR", "CSR", "gate_rate", "messages_per_agent_step")
+ENV_METRICS = ("success_rate", "episode_success", "gate_rate", "messages_per_agent_step")
 DIFFERENCES = (("own", "random"), ("own", "open"))
 
 
@@ -41,17 +44,20 @@ def summarise(seeds: list[list[dict]]) -> list[dict]:
     """One row per (actions, agent count, metric): each mode's mean [interval] and the
     paired differences, as ``(mean, low, high)`` tuples."""
     out = []
-    cells = sorted({(r["actions"], int(r["num_agents"])) for rows in seeds for r in rows})
+    benchmark = all("ISR" in r for rows in seeds for r in rows)
+    metrics = METRICS if benchmark else ENV_METRICS
+    count = (lambda r: int(r["num_agents"])) if benchmark else (lambda r: "-")
+    cells = sorted({(r["actions"], count(r)) for rows in seeds for r in rows})
     for actions, n in cells:
         per_seed = []
         for rows in seeds:
             by_mode: dict[str, dict] = {}
             for r in rows:
-                if r["actions"] == actions and int(r["num_agents"]) == n:
+                if r["actions"] == actions and count(r) == n:
                     by_mode.setdefault(r["mode"], {})[_instance(r)] = r
             per_seed.append(by_mode)
         modes = [m for m in ("own", "random", "open") if all(m in s for s in per_seed)]
-        for metric in METRICS:
+        for metric in metrics:
             row = {"actions": actions, "agents": n, "metric": metric,
                    "instances": len(per_seed[0].get("own", {})), "seeds": len(per_seed)}
             for m in modes:
