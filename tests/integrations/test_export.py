@@ -52,9 +52,10 @@ def test_greedy_actions_and_gates_match_policy_pt(exported, strategy, b, n):
         assert len(action[active].unique()) > 1
 
 
-@pytest.mark.parametrize("strategy", ["tarmac", "ic3net"])
+@pytest.mark.parametrize("strategy", ["tarmac", "ic3net", "ucmar"])
 def test_baselines_with_relative_positions_export(strategy):
-    """comm.relative_position on TarMAC / IC3Net: the offset terms trace at a dynamic N."""
+    """comm.relative_position on TarMAC / IC3Net, and on ucmar's top-4 selector (the
+    `learn_comm` preset's): the offset terms trace at a dynamic N."""
     parts = tiny_parts(strategy, relative_position=3)
     program = export_policy(parts).module()
     for b, n in [(1, 5), (3, 9)]:

@@ -102,7 +102,14 @@ class NeighbourSelector(TensorDictModuleBase):
         self.out_keys = list(out_keys)
 
     def num_slots(self, n_agents: int) -> int:
-        """Number of neighbour slots ``k`` for ``n_agents`` agents."""
+        """Number of neighbour slots ``k`` for ``n_agents`` agents. A traced ``N``
+        (``torch.export`` with a dynamic agent dim) and a ``top_k`` give the fixed
+        ``k = top_k``: the exported program takes ``N > top_k`` only
+        (:func:`ucmar.integrations.export.min_agents`), so no symbolic ``min`` reaches the
+        shapes that follow."""
+        if self.top_k is not None and not isinstance(n_agents, int):
+            torch._check(n_agents > self.top_k)
+            return self.top_k
         k = n_agents - 1 if self.top_k is None else min(self.top_k, n_agents - 1)
         return max(k, 1)
 
