@@ -57,6 +57,7 @@ def test_an_always_open_gate_gives_three_identical_modes_and_zero_differences(ch
         for name in ("own-random", "own-open"):
             for metric, d in summary["differences"][name].items():
                 assert tuple(d) == (0.0, 0.0, 0.0, "n/a"), (name, metric)
+            assert summary["identical_episodes"][name] == 4
     with open(tmp_path / G.EPISODES_CSV, newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 2 * 3 * 4 and set(PER_EPISODE) <= set(rows[0])
@@ -66,6 +67,7 @@ def test_an_always_open_gate_gives_three_identical_modes_and_zero_differences(ch
     assert "paired Student-t" in saved["interval"]
     table = (tmp_path / G.TABLE_MD).read_text()
     assert table.count("| sampled | own-random |") == 1 and "bernoulli(p=1)" in table
+    assert table.count("| 4 of 4 |") == 4  # both differences, both kinds of actions
 
 
 def test_the_paired_difference_of_identical_columns_is_exactly_zero():
@@ -88,6 +90,9 @@ def test_the_random_mode_runs_at_the_own_gate_measured_rate(checkpoints, tmp_pat
     assert summary["modes"]["random"]["gate_rate"][0] == pytest.approx(rate, abs=0.06)
     assert summary["modes"]["open"]["gate_rate"][0] == 1.0
     assert abs(summary["differences"]["own-random"]["gate_rate"][0]) < 0.06
+    # a gate open on about half the agent-steps against every gate open: wide random
+    # weights make the message change actions, so some episodes end otherwise
+    assert summary["identical_episodes"]["own-open"] < 24
 
 
 def test_env_overrides_and_one_action_kind(checkpoints, tmp_path):
@@ -221,3 +226,11 @@ def test_seeds_of_env_episodes_are_summarised_on_sr_and_es(tmp_path):
     es = next(r for r in rows if r["metric"] == "episode_success")
     assert es["own"][0] == pytest.approx(0.5) and es["random"][0] == pytest.approx(1 / 3)
     assert not any(r["metric"] == "CSR" for r in rows)
+
+
+def test_same_outcome_ignores_only_the_gate_columns():
+    row = {"episode": 0, "success_rate": 1.0, "sum_of_costs": 12.0, "gate_rate": 0.5,
+           "messages_per_agent_step": 1.5}
+    assert G.same_outcome(row, {**row, "gate_rate": 1.0, "messages_per_agent_step": 3.0})
+    assert not G.same_outcome(row, {**row, "sum_of_costs": 13.0})
+    assert not G.same_outcome(row, {**row, "success_rate": 0.5})

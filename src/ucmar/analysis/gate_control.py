@@ -36,7 +36,10 @@ Paired differences: for each episode the same instance is played in every mode, 
 own-minus-random and own-minus-open are taken per episode; the summary gives their mean
 and a 95% paired Student-t interval over the episodes (the t interval of the per-episode
 differences, :func:`ucmar.metrics.paired_difference`; not a bootstrap). Identical columns
-give a difference of exactly 0 with a zero-width interval.
+give a difference of exactly 0 with a zero-width interval. ``identical episodes`` counts
+the episodes whose two plays ended alike in every recorded number but the gate's own
+(:func:`same_outcome`): a gate that closes only where the message would not change an
+action plays the ``open`` mode's episodes exactly.
 
 Output, in ``out`` (default ``<run_dir>/gate_control/<family>_n<N>``, or
 ``<run_dir>/gate_control/benchmark-<the file's folder>_<file stem>``):
@@ -266,8 +269,20 @@ def gate_control(run: ControlRun, *, actions=ACTIONS, modes=MODES) -> dict:
                                                               CONFIDENCE)
                                          for k in run.metrics}
                             for a, b in COMPARISONS if a in played and b in played},
+            "identical_episodes": {f"{a}-{b}": sum(map(same_outcome, played[a], played[b]))
+                                   for a, b in COMPARISONS if a in played and b in played},
         }
     return {"rows": rows, "summary": summary}
+
+
+def same_outcome(row: dict, other: dict) -> bool:
+    """Whether two plays of one episode ended alike in every recorded number but the gate's
+    own (``gate_rate``, ``messages_per_agent_step``): the same successes, costs, collisions
+    and lengths, i.e. (with the same seeds) in all likelihood the same actions."""
+    return all(row[k] == other[k] for k in row if k not in _GATE_COLUMNS)
+
+
+_GATE_COLUMNS = ("gate_rate", "messages_per_agent_step")
 
 
 def _bounds(metric: str) -> tuple[float, float]:
@@ -287,8 +302,10 @@ def markdown_tables(summary: dict, metrics) -> tuple[str, str]:
     modes = md_table(["actions", "mode", "gate", "episodes", *labels],
                      [[kind, mode, s["gate"], s["episodes"], *(_interval(s[m]) for m in metrics)]
                       for kind, by in summary.items() for mode, s in by["modes"].items()])
-    diffs = md_table(["actions", "difference", *(f"d {label}" for label in labels)],
-                     [[kind, name, *(_interval(d[m]) for m in metrics)]
+    diffs = md_table(["actions", "difference", *(f"d {label}" for label in labels),
+                      "identical episodes"],
+                     [[kind, name, *(_interval(d[m]) for m in metrics),
+                       f"{by['identical_episodes'][name]} of {by['modes']['own']['episodes']}"]
                       for kind, by in summary.items() for name, d in by["differences"].items()])
     return modes, diffs
 
