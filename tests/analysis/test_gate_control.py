@@ -226,6 +226,9 @@ def test_seeds_of_env_episodes_are_summarised_on_sr_and_es(tmp_path):
     es = next(r for r in rows if r["metric"] == "episode_success")
     assert es["own"][0] == pytest.approx(0.5) and es["random"][0] == pytest.approx(1 / 3)
     assert not any(r["metric"] == "CSR" for r in rows)
+    # own and random ended alike in episodes 1 and 2 of seed 0 (SR 0.5, 1) and 0, 2 of seed 1
+    assert sr["identical"] == {"own-random": 4}
+    assert "| greedy | - | 4 of 6 |" in S.markdown(rows)
 
 
 def test_same_outcome_ignores_only_the_gate_columns():

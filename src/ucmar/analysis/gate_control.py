@@ -277,12 +277,13 @@ def gate_control(run: ControlRun, *, actions=ACTIONS, modes=MODES) -> dict:
 
 def same_outcome(row: dict, other: dict) -> bool:
     """Whether two plays of one episode ended alike in every recorded number but the gate's
-    own (``gate_rate``, ``messages_per_agent_step``): the same successes, costs, collisions
-    and lengths, i.e. (with the same seeds) in all likelihood the same actions."""
-    return all(row[k] == other[k] for k in row if k not in _GATE_COLUMNS)
+    own (``gate_rate``, ``messages_per_agent_step``; the labels ``mode`` and ``gate`` of
+    :data:`EPISODES_CSV` rows aside): the same successes, costs, collisions and lengths,
+    i.e. (with the same seeds) in all likelihood the same actions."""
+    return all(row[k] == other[k] for k in row if k not in _NOT_OUTCOME)
 
 
-_GATE_COLUMNS = ("gate_rate", "messages_per_agent_step")
+_NOT_OUTCOME = ("mode", "gate", "gate_rate", "messages_per_agent_step")
 
 
 def _bounds(metric: str) -> tuple[float, float]:

@@ -19,7 +19,7 @@ import sys
 from argparse import ArgumentParser
 from pathlib import Path
 
-from ucmar.analysis.gate_control import EPISODES_CSV
+from ucmar.analysis.gate_control import EPISODES_CSV, same_outcome
 from ucmar.metrics import seed_map_bootstrap
 
 METRICS = ("ISR", "CSR", "gate_rate", "messages_per_agent_step")
@@ -57,9 +57,13 @@ def summarise(seeds: list[list[dict]]) -> list[dict]:
                     by_mode.setdefault(r["mode"], {})[_instance(r)] = r
             per_seed.append(by_mode)
         modes = [m for m in ("own", "random", "open") if all(m in s for s in per_seed)]
+        identical = {f"{a}-{b}": sum(same_outcome(s[a][k], s[b][k]) for s in per_seed
+                                     for k in s[a])
+                     for a, b in DIFFERENCES if a in modes and b in modes}
         for metric in metrics:
             row = {"actions": actions, "agents": n, "metric": metric,
-                   "instances": len(per_seed[0].get("own", {})), "seeds": len(per_seed)}
+                   "instances": len(per_seed[0].get("own", {})), "seeds": len(per_seed),
+                   "identical": identical}
             for m in modes:
                 row[m] = seed_map_bootstrap([[float(r[metric]) for r in s[m].values()]
                                              for s in per_seed])
@@ -85,6 +89,13 @@ def markdown(rows: list[dict]) -> str:
     instances = rows[0]["instances"] if rows else 0
     lines.append(f"\n{seeds} training seeds x {instances} instances per cell; mean of the "
                  "seeds' means [95% bootstrap over seeds and instances].")
+    cells = {(r["actions"], r["agents"]): r["identical"] for r in rows}
+    lines += ["", "Episodes that ended alike in every number but the gate's (all seeds):", "",
+              "| actions | agents | own = random | own = open |", "|---|---:|---|---|"]
+    for (actions, n), same in cells.items():
+        lines.append(f"| {actions} | {n} | " + " | ".join(
+            f"{same[k]} of {seeds * instances}" if k in same else ""
+            for k in ("own-random", "own-open")) + " |")
     return "\n".join(lines)
 
 
