@@ -128,3 +128,34 @@ def test_zero_frames_without_imitation_is_refused(tiny):
     cfg = tiny()
     with pytest.raises(ConfigError, match="algo.total_frames=0"):
         validate(replace(cfg, algo=replace(cfg.algo, total_frames=0)))
+
+
+def test_linear_cloning_schedule_sets_each_minibatch_rate(monkeypatch):
+    """8 env steps in minibatches of 4, two epochs: the rates, read off the optimiser at each
+    step, are lr * (1 - (e + b/2) / 2) = lr * [1, 3/4, 1/2, 1/4]; over a schedule of 4
+    epochs (the rounds' too) the same two epochs are its first half."""
+    rates = []
+    step = torch.optim.Adam.step
+
+    def recording_step(self, *args, **kwargs):
+        rates.append(self.param_groups[0]["lr"])
+        return step(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", recording_step)
+    demos, _ = collect_demonstrations(replace(one_agent_env(), num_agents=3), 2, seed=2,
+                                      gamma=0.99, num_envs=2)
+    demos = demos[:8]
+    icfg = ImitationConfig(episodes=2, epochs=2, minibatch=4, lr=2e-3, lr_schedule="linear")
+    for schedule_epochs, expected in ((None, [1, 0.75, 0.5, 0.25]), (4, [1, 0.875, 0.75, 0.625])):
+        rates.clear()
+        policy = build_policy(comm_preset("none"), ModelConfig(hidden=16, conv_channels=4), 11, 3)
+        clone(policy, demos, icfg, kappa=0.05, beta_v=0.5, max_grad_norm=0.5,
+              schedule_epochs=schedule_epochs)
+        assert rates == pytest.approx([2e-3 * f for f in expected], rel=1e-12)
+
+
+def test_unknown_cloning_schedule_is_refused_by_name(tiny):
+    cfg = tiny()
+    cfg = replace(cfg, algo=replace(cfg.algo, imitation=ImitationConfig(lr_schedule="cosine")))
+    with pytest.raises(ConfigError, match="algo.imitation.lr_schedule='cosine'"):
+        validate(cfg)

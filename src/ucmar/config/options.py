@@ -53,6 +53,7 @@ CHOICES = {
     "algo.precision": PRECISION_OPTIONS,
     "algo.imitation.gate_score": (None, *IMITATION_GATE_SCORES),
     "algo.lr_schedule": SCHEDULES,
+    "algo.imitation.lr_schedule": SCHEDULES,
     "algo.entropy_schedule": SCHEDULES,
     "algo.compile": (False, True),
     "logger.backend": LOGGER_BACKENDS,

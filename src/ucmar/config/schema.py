@@ -131,6 +131,9 @@ class ImitationConfig:
     epochs: int = 4  # passes over the demonstrations
     minibatch: int = 32  # env steps (each with all N agents) per update
     lr: float = 1e-3
+    # constant | linear: lr decays to 0 over every cloning epoch of the run (the rounds'
+    # included), updated at each minibatch (ucmar.training.schedules)
+    lr_schedule: str = "constant"
     attempts: int = 10  # priority orders / searches / rollouts the planner tries per instance
     # the planner imitated: prioritised | lacam | pibt (lacam and pibt: collision_system soft)
     expert: str = "prioritised"

@@ -49,6 +49,7 @@ from ucmar.training.aggregation import student_episodes
 from ucmar.training.checkpoint import rng_state, set_rng_state
 from ucmar.training.demonstration_steps import compact, discounted_returns, step_record
 from ucmar.training.labels import cloned_mask
+from ucmar.training.schedules import schedule_factor
 
 DEMONSTRATION_STREAM = 0x494D  # mixed into the run seed: the demonstrations' own instances
 # bumped whenever the code that makes demonstrations changes what it makes: cached
@@ -162,9 +163,14 @@ def clone(policy: Policy, demos: TensorDict | Sequence[TensorDict], cfg: Imitati
           kappa: float,
           beta_v: float, max_grad_norm: float, start: CloningState | None = None,
           on_epoch: EpochCallback | None = None, progress: bool = False,
-          sink: Sink | None = None, beta_g: float = 1.0) -> list[dict]:
+          sink: Sink | None = None, beta_g: float = 1.0,
+          schedule_epochs: int | None = None) -> list[dict]:
     """Fit ``policy`` to ``demos`` (:func:`collect_demonstrations`) for ``cfg.epochs`` passes
     of shuffled minibatches of ``cfg.minibatch`` env steps, with its own Adam (``cfg.lr``).
+    With ``cfg.lr_schedule=linear`` the rate of minibatch ``b`` of the ``n`` of epoch ``e``
+    is ``cfg.lr * (1 - (e + b / n) / schedule_epochs)`` (:func:`schedule_factor`;
+    ``schedule_epochs``: the epochs the schedule spans, ``cfg.epochs`` unless given), so a
+    resumed cloning follows the same rates.
 
     Loss per minibatch: :class:`~ucmar.losses.CloningLoss` (:func:`cloning_loss`), the mean
     over active agents of ``-log pi(a_expert | o)`` plus, with ``cfg.critic``, ``beta_v``
@@ -210,6 +216,10 @@ def clone(policy: Policy, demos: TensorDict | Sequence[TensorDict], cfg: Imitati
             sums = {"loss_bc": 0.0, "accuracy": 0.0, "loss_critic": 0.0}
             batches = _minibatches(sets, cfg.minibatch)
             for b, (which, index) in enumerate(batches):
+                for group in optimiser.param_groups:
+                    group["lr"] = cfg.lr * schedule_factor(
+                        cfg.lr_schedule, epoch * len(batches) + b,
+                        (schedule_epochs or cfg.epochs) * len(batches))
                 mb = sets[which][index]
                 mb.set(keys.OBSERVATION, mb.get(keys.OBSERVATION).float())
                 losses = loss_fn(mb)
@@ -509,6 +519,7 @@ def pretrain(policy: Policy, cfg: ExperimentConfig, *, start: CloningState | Non
         phase_start = CloningState(latest[0].epochs_done, rows, latest[0].optimiser)
         clone(policy, sets, replace(icfg, epochs=end), kappa=algo.kappa, beta_v=algo.beta_v,
               max_grad_norm=algo.max_grad_norm, start=phase_start, on_epoch=summarised,
-              progress=cfg.logger.progress, sink=sink, beta_g=algo.beta_g)
+              progress=cfg.logger.progress, sink=sink, beta_g=algo.beta_g,
+              schedule_epochs=total)
         rows = latest[0].rows
     return [{**summary, **row} for row in rows]

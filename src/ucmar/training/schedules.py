@@ -1,4 +1,6 @@
-"""Schedules of the learning rate and the entropy weight over a run (issue 11's levers).
+"""Schedules of the learning rate and the entropy weight over a run (issue 11's levers),
+and of the cloning learning rate over the cloning's minibatches (``algo.imitation.lr_schedule``:
+there an "iteration" is a minibatch).
 
 A schedule maps the run's progress, the fraction ``p = iteration / iterations`` of its
 planned iterations done when an iteration starts, to a multiplier of the configured value:
