@@ -53,4 +53,3 @@ def test_constant_schedules_keep_the_configured_values(tiny, tmp_path):
         assert float(row["lr"]) == 1e-3
         assert float(row["beta_e"]) == pytest.approx(0.1)
         assert float(row["loss_entropy"]) == pytest.approx(-0.1 * float(row["entropy"]), rel=1e-5)
-

@@ -215,11 +215,11 @@ def clone(policy: Policy, demos: TensorDict | Sequence[TensorDict], cfg: Imitati
         for epoch in range(start.epochs_done, cfg.epochs):
             sums = {"loss_bc": 0.0, "accuracy": 0.0, "loss_critic": 0.0}
             batches = _minibatches(sets, cfg.minibatch)
+            steps = (schedule_epochs or cfg.epochs) * len(batches)  # the schedule's span
             for b, (which, index) in enumerate(batches):
                 for group in optimiser.param_groups:
-                    group["lr"] = cfg.lr * schedule_factor(
-                        cfg.lr_schedule, epoch * len(batches) + b,
-                        (schedule_epochs or cfg.epochs) * len(batches))
+                    group["lr"] = cfg.lr * schedule_factor(cfg.lr_schedule,
+                                                           epoch * len(batches) + b, steps)
                 mb = sets[which][index]
                 mb.set(keys.OBSERVATION, mb.get(keys.OBSERVATION).float())
                 losses = loss_fn(mb)

@@ -15,9 +15,10 @@
 # 8 epochs, then one round of data aggregation (algo.imitation.rounds=1: the student plays
 # 64 episodes at 64 agents, LaCAM labels every 4th state it reached, 2 more epochs over all
 # the data), no PPO after it (algo.total_frames=0: plain PPO undid the cloned coordination;
-# with algo.beta_clone=1.0, a KL term to the clone, it keeps it but does not improve on it). LaCAM solves every 64-agent instance measured where prioritised planning
-# solves 0.6; on 128 report maps the LaCAM clone beat the prioritised one at 32 and 64
-# agents, and the aggregation round added CSR@64 (docs/results.md). The messages carry the
+# with algo.beta_clone=1.0, a KL term to the clone, it keeps it but does not improve on
+# it). LaCAM solves every 64-agent instance measured where prioritised planning solves 0.6;
+# on 128 report maps the LaCAM clone beat the prioritised one at 32 and 64 agents, and the
+# aggregation round added CSR@64 (docs/results.md). The messages carry the
 # sender's offset (comm.relative_position=5) and ucmar reads every agent within its radius
 # (comm.selector.top_k=null); both moot for comm=none. The preset of before:
 # algo.imitation.expert=prioritised algo.imitation.rounds=0; the PPO preset of before:
