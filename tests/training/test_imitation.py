@@ -49,14 +49,14 @@ def test_one_agent_demonstration_is_its_shortest_trip_with_the_discounted_goal_r
     assert m >= np.abs(goal - pos[0]).sum()  # a shortest path on the map: at least the L1 distance
     expected = gamma ** (m - 1 - np.arange(m))
     np.testing.assert_allclose(demos.get(keys.VALUE_TARGET)[:, 0, 0].numpy(), expected, rtol=1e-6)
-    assert demos.get(keys.OBSERVATION).dtype == torch.uint8
+    assert demos.get(keys.OBSERVATION).dtype == torch.uint8  # bit-packed views
 
 
 def test_demonstrations_keep_only_solved_episodes_and_as_many_as_asked():
     env = replace(one_agent_env(), num_agents=6)
     demos, summary = collect_demonstrations(env, 5, seed=1, gamma=0.99, num_envs=4)
     assert summary["solved_kept"] == 5 and summary["instances"] >= 8
-    assert demos.get(keys.OBSERVATION).shape[1:] == (6, 3, 11, 11)
+    assert demos.get(keys.OBSERVATION).shape[1:] == (6, 3, 11, 2)  # 11 cells a row: 2 bytes
     # every kept step is before its episode's end: at least one agent is not on its goal
     on_goal = (demos.get(keys.POSITION) == demos.get(keys.GOAL)).all(-1)
     assert not on_goal.all(-1).any()

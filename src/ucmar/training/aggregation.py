@@ -31,7 +31,7 @@ from ucmar.envs.experts import Situation, plan_expert
 from ucmar.envs.factory import make_env_from_config
 from ucmar.execution import Execution
 from ucmar.progress import PhaseProgress, Sink
-from ucmar.training.demonstration_steps import compact, discounted_returns, step_record
+from ucmar.training.demonstration_steps import discounted_returns, step_record
 
 AGGREGATION_STREAM = 0x4441  # mixed into the run seed and round: the rollouts' instances
 RELABEL_ATTEMPTS = 2  # the expert's searches per state (a state it cannot solve is skipped)
@@ -103,7 +103,7 @@ def student_episodes(policy, cfg: ExperimentConfig, *, round_index: int, num_age
             block.set(keys.VALUE_TARGET, returns[::icfg.round_stride].unsqueeze(-1))
             keep = torch.stack(marks)  # (T', B): the expert labelled the step
             labelled += int(keep.sum())
-            chunks.append(compact(block[keep]))
+            chunks.append(block[keep])
             bar.update(batch, round=round_index, solved=solved / played)
     data = torch.cat(chunks)
     summary = {"round": round_index, "agents": num_agents, "episodes": played,

@@ -7,6 +7,7 @@ the same entries and cannot drift apart.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
@@ -17,10 +18,30 @@ STEP_KEYS = (keys.OBSERVATION, keys.POSITION, keys.GOAL, keys.ACTIVE)
 
 
 def step_record(td: TensorDictBase, expert_action: torch.Tensor) -> TensorDict:
-    """The entries of :data:`STEP_KEYS` of ``td`` ``(B, N)``, with ``expert_action``."""
-    step = td.select(*STEP_KEYS).clone()
+    """The entries of :data:`STEP_KEYS` of ``td`` ``(B, N)``, with ``expert_action``; the
+    observation bit-packed (:func:`pack_views`) from the step on."""
+    step = td.select(*STEP_KEYS[1:]).clone()
+    step.set(keys.OBSERVATION, pack_views(td.get(keys.OBSERVATION)))
     step.set(keys.EXPERT_ACTION, expert_action)
     return step
+
+
+def pack_views(view: torch.Tensor) -> torch.Tensor:
+    """``(..., C, S, S)`` 0/1 views as uint8 ``(..., C, S, ceil(S / 8))``: each row's cells
+    one bit each (``numpy.packbits`` along the last axis), 32x smaller than float32 at
+    ``S = 11`` (less the padding bits). The views are square, so the packed shape names
+    the views' own (:func:`unpack_views`). A view holding anything but 0 and 1 is refused."""
+    if view.numel() and not bool(((view == 0) | (view == 1)).all()):
+        raise ValueError("demonstrations store 0/1 views; this observation holds other "
+                         f"values ({view.unique()[:8].tolist()})")
+    return torch.from_numpy(np.packbits(view.to(torch.uint8).numpy(), axis=-1))
+
+
+def unpack_views(packed: torch.Tensor) -> torch.Tensor:
+    """The float32 views ``(..., C, S, S)`` of :func:`pack_views`'s ``packed``."""
+    side = packed.shape[-2]
+    view = np.unpackbits(packed.numpy(), axis=-1, count=side)
+    return torch.from_numpy(view).float()
 
 
 def discounted_returns(rewards: list[torch.Tensor], valid: torch.Tensor,
@@ -35,9 +56,3 @@ def discounted_returns(rewards: list[torch.Tensor], valid: torch.Tensor,
         following = (reward[t] + gamma * following) * valid[t, :, None]
         returns[t] = following
     return returns
-
-
-def compact(block: TensorDict) -> TensorDict:
-    """``block`` with its observation stored as uint8 (the channels are 0/1: 4x smaller)."""
-    block.set(keys.OBSERVATION, block.get(keys.OBSERVATION).to(torch.uint8))
-    return block

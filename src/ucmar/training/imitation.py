@@ -47,14 +47,14 @@ from ucmar.modules.policy import Policy
 from ucmar.progress import PhaseProgress, Sink
 from ucmar.training.aggregation import student_episodes
 from ucmar.training.checkpoint import rng_state, set_rng_state
-from ucmar.training.demonstration_steps import compact, discounted_returns, step_record
+from ucmar.training.demonstration_steps import discounted_returns, step_record, unpack_views
 from ucmar.training.labels import cloned_mask
 from ucmar.training.schedules import schedule_factor
 
 DEMONSTRATION_STREAM = 0x494D  # mixed into the run seed: the demonstrations' own instances
 # bumped whenever the code that makes demonstrations changes what it makes: cached
-# demonstrations of another version are stale
-DATA_VERSION = 1
+# demonstrations of another version are stale (2: bit-packed views)
+DATA_VERSION = 2
 
 
 def demonstration_seed(seed: int) -> int:
@@ -71,7 +71,8 @@ def collect_demonstrations(env_cfg: EnvConfig, episodes: int, *, seed: int, gamm
                            expert: str = "prioritised") -> tuple[TensorDict, dict]:
     """``episodes`` planner-solved episodes as one TensorDict of env steps ``(M, N)``.
 
-    Entries: the env's ``observation`` (uint8, the channels are 0/1), ``position``, ``goal``,
+    Entries: the env's ``observation`` (bit-packed 0/1 views,
+    :func:`~ucmar.training.demonstration_steps.pack_views`), ``position``, ``goal``,
     ``active``, the planner's action (:data:`~ucmar.keys.EXPERT_ACTION`) and the discounted
     return ``sum_s gamma^s r_{t+s}`` of each agent to the end of its episode
     (:data:`~ucmar.keys.VALUE_TARGET`, ``(M, N, 1)``). An episode ends when every agent
@@ -114,7 +115,7 @@ def collect_demonstrations(env_cfg: EnvConfig, episodes: int, *, seed: int, gamm
         valid = torch.stack(lives)  # (T, B)
         block = torch.stack(steps)  # (T, B, N)
         block.set(keys.VALUE_TARGET, discounted_returns(rewards, valid, gamma).unsqueeze(-1))
-        chunks.append(compact(block[valid]))
+        chunks.append(block[valid])
     demos = torch.cat(chunks)
     summary = {"instances": tried, "solved_kept": kept, "env_steps": demos.shape[0],
                "agent_steps": int(demos.get(keys.ACTIVE).sum())}
@@ -221,7 +222,7 @@ def clone(policy: Policy, demos: TensorDict | Sequence[TensorDict], cfg: Imitati
                     group["lr"] = cfg.lr * schedule_factor(cfg.lr_schedule,
                                                            epoch * len(batches) + b, steps)
                 mb = sets[which][index]
-                mb.set(keys.OBSERVATION, mb.get(keys.OBSERVATION).float())
+                mb.set(keys.OBSERVATION, unpack_views(mb.get(keys.OBSERVATION)))
                 losses = loss_fn(mb)
                 optimiser.zero_grad()
                 CloningLoss.total(losses).backward()
