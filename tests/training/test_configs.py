@@ -90,21 +90,24 @@ def test_task_preset_takes_another_strategy():
 
 @pytest.mark.parametrize("comm", ["ucmar", "none", "always"])
 def test_benchmark_preset_clones_the_planner_alone_with_sender_offsets(comm):
-    """pogema_benchmark_random trains by behaviour cloning alone (1000 episodes, 8 epochs,
-    no PPO), its messages carrying sender offsets from every agent within the radius."""
+    """pogema_benchmark_random trains by behaviour cloning alone (1000 episodes at each count,
+    8 epochs, no PPO), its messages carrying sender offsets from every agent within the radius."""
     cfg = validate(to_dataclass(compose_cfg(["+experiment=pogema_benchmark_random",
                                              f"comm={comm}", "run_dir=."])))
     imitation = cfg.algo.imitation
     assert (imitation.episodes, imitation.epochs, cfg.algo.total_frames) == (1000, 8, 0)
     assert (cfg.comm.name, cfg.comm.relative_position, cfg.comm.selector.top_k) == (comm, 5, None)
-    # cloned from LaCAM, with one aggregation round of the student at 64 agents
-    assert (imitation.expert, imitation.rounds, imitation.round_agents) == ("lacam", 1, [64])
+    # cloned from LaCAM on 32- and 64-agent demonstrations, no aggregation round (one round
+    # at 64 agents is an override away)
+    assert (imitation.expert, imitation.agents, imitation.rounds) == ("lacam", [32, 64], 0)
+    assert imitation.round_agents == [64]
 
 
 def test_the_mazes_preset_clones_lacam_without_aggregation():
     cfg = validate(to_dataclass(compose_cfg(["+experiment=pogema_benchmark_mazes", "run_dir=."])))
     assert (cfg.env.family, cfg.env.num_agents) == ("benchmark_mazes", 16)
     assert (cfg.algo.imitation.expert, cfg.algo.imitation.rounds) == ("lacam", 0)
+    assert cfg.algo.imitation.agents is None  # 16 agents alone, not the Random preset's counts
 
 
 @pytest.mark.parametrize("comm", sorted(p.stem for p in (CONF / "comm").glob("*.yaml")))

@@ -14,6 +14,6 @@ env:
 algo:
   imitation:
     expert: lacam
-    # no aggregation round: LaCAM solves none of the 48-64-agent mazes measured, so it has
-    # few labels to give there, and the round was not validated on Mazes
-    rounds: 0
+    agents: null  # env.num_agents alone (LaCAM solves half the 32-agent mazes measured)
+    # no aggregation round (the default rounds=0): LaCAM solves none of the 48-64-agent
+    # mazes measured, so it has few labels to give there, and no round was validated on Mazes

@@ -11,18 +11,21 @@
 # PogemaAgent builds the channels inside plain pogema_v0 (docs/deployment.md).
 #
 # Training is behaviour cloning of LaCAM (algo.imitation.expert=lacam, ucmar.envs.lacam;
-# beyond the paper; docs/results.md, "Scale"): 1000 planner-solved episodes at 32 agents,
-# 8 epochs, then one round of data aggregation (algo.imitation.rounds=1: the student plays
-# 64 episodes at 64 agents, LaCAM labels every 4th state it reached, 2 more epochs over all
-# the data), no PPO after it (algo.total_frames=0: plain PPO undid the cloned coordination;
-# with algo.beta_clone=1.0, a KL term to the clone, it keeps it but does not improve on
-# it). LaCAM solves every 64-agent instance measured where prioritised planning solves 0.6;
-# on 128 report maps the LaCAM clone beat the prioritised one at 32 and 64 agents, and the
-# aggregation round added CSR@64 (docs/results.md). The messages carry the
-# sender's offset (comm.relative_position=5) and ucmar reads every agent within its radius
-# (comm.selector.top_k=null); both moot for comm=none. The preset of before:
-# algo.imitation.expert=prioritised algo.imitation.rounds=0; the PPO preset of before:
-# algo.imitation.episodes=0 algo.total_frames=100000 comm.relative_position=null comm.selector.top_k=4.
+# beyond the paper; docs/results.md, "Scale"): 1000 planner-solved episodes at 32 agents
+# and 1000 at 64 (algo.imitation.agents, as MAPF-GPT mixes counts), 8 epochs over both, no
+# PPO after it (algo.total_frames=0: plain PPO undid the cloned coordination; with
+# algo.beta_clone=1.0, a KL term to the clone, it keeps it but does not improve on it).
+# LaCAM solves every 64-agent instance measured where prioritised planning solves 0.6. On
+# 128 report maps (3 seeds) the mixed counts beat 32-agent demonstrations alone at 32 and
+# 64 agents, and a round of data aggregation on top added nothing (algo.imitation.rounds=1:
+# the student plays 64 episodes at 64 agents, LaCAM labels every 4th state it reached, 2
+# more epochs over all the data). The messages carry the sender's offset
+# (comm.relative_position=5) and ucmar reads every agent within its radius
+# (comm.selector.top_k=null); both moot for comm=none. The presets of before:
+# "algo.imitation.agents=[32]" algo.imitation.rounds=1 (32-agent demonstrations and the
+# round); algo.imitation.expert=prioritised "algo.imitation.agents=[32]" (the first clone);
+# PPO: algo.imitation.episodes=0 algo.total_frames=100000 comm.relative_position=null
+# comm.selector.top_k=4.
 defaults:
   - override /comm: ucmar
 env:
@@ -45,8 +48,5 @@ algo:
     episodes: 1000
     epochs: 8
     expert: lacam
-    rounds: 1
-    round_episodes: 64
-    round_agents: [64]
-    round_epochs: 2
-    round_stride: 4
+    agents: [32, 64]
+    round_agents: [64]  # with algo.imitation.rounds=1: the round measured (64 agents only)
