@@ -28,7 +28,7 @@ def demo(session):
 BENCHMARKS = ("env_throughput.py", "actor_forward.py", "attention_paths.py",
               "value_estimator.py", "inactive_agents.py", "bptt_update_time.py",
               "train_throughput.py", "threads_precision.py", "run_outputs.py",
-              "inference_time.py", "device_check.py")
+              "inference_time.py", "demonstration_memory.py", "device_check.py")
 
 
 @nox.session(python=PYTHON)

@@ -147,3 +147,11 @@ def test_inference_time(capsys):
     assert [row[0] for row in rows] == ["policy.pt", "policy.pt2"]
     for row in rows:
         assert all(x > 0 for x in numbers(" ".join(row[1:6]))) and row[6] == "2"
+
+
+def test_demonstration_memory(capsys):
+    out = run("demonstration_memory", ["--episodes", "2", "--agents", "4"], capsys)
+    line = out.strip().splitlines()[-1]
+    assert line.startswith("2 episodes at 4 agents (")
+    assert float(re.search(r"data (\S+) MiB", line).group(1)) > 0
+    assert "x the data" in line and all(math.isfinite(x) for x in numbers(line))
