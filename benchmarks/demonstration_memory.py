@@ -67,7 +67,7 @@ def main(argv=None) -> None:
                for t in demos.values(include_nested=True, leaves_only=True)) / 2**20
     rise = peak - max(before, peak_before)
     print(f"{args.episodes} episodes at {args.agents} agents ({summary['env_steps']} env steps, "
-          f"{seconds:.0f} s): data {data:.1f} MiB, resident before {before:.0f} MiB, "
+          f"{seconds:.0f} s): data {data:.2f} MiB, resident before {before:.0f} MiB, "
           f"peak {peak:.0f} MiB, peak rise {rise:.0f} MiB = {rise / data:.2f} x the data")
 
 

@@ -150,8 +150,8 @@ def test_inference_time(capsys):
 
 
 def test_demonstration_memory(capsys):
-    out = run("demonstration_memory", ["--episodes", "2", "--agents", "4"], capsys)
+    out = run("demonstration_memory", ["--episodes", "8", "--agents", "8"], capsys)
     line = out.strip().splitlines()[-1]
-    assert line.startswith("2 episodes at 4 agents (")
+    assert line.startswith("8 episodes at 8 agents (")
     assert float(re.search(r"data (\S+) MiB", line).group(1)) > 0
     assert "x the data" in line and all(math.isfinite(x) for x in numbers(line))
