@@ -21,22 +21,6 @@ import time
 import torch
 
 
-def preset_config(agents: int):
-    """The preset's config with ``agents`` agents."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from ucmar.config import to_dataclass
-    from ucmar.run import CONF_DIR  # registers the schema the YAML files build on
-
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = to_dataclass(compose("config", overrides=[
-            "+experiment=pogema_benchmark_random", f"env.num_agents={agents}", "run_dir=."]))
-    GlobalHydra.instance().clear()
-    return cfg
-
-
 def resident_mib() -> float:
     """The process's resident memory now, from ``/proc/self/statm``."""
     with open("/proc/self/statm") as f:
@@ -51,9 +35,11 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
+    from ucmar.run import compose_config
     from ucmar.training.imitation import collect_demonstrations
 
-    cfg = preset_config(args.agents)
+    cfg = compose_config(["+experiment=pogema_benchmark_random", f"env.num_agents={args.agents}",
+                          "run_dir=."])
     before = resident_mib()
     peak_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     start = time.perf_counter()

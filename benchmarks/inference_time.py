@@ -73,17 +73,10 @@ def preset_policy(checkpoint: str | None):
         from ucmar.checkpoint_evaluation import load_for_evaluation
 
         return load_for_evaluation(checkpoint)[3], f"checkpoint {checkpoint}"
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from ucmar.config import to_dataclass
-    from ucmar.run import CONF_DIR  # registers the schema the YAML files build on
+    from ucmar.run import compose_config
     from ucmar.strategies import build_policy, observation_shape
 
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = to_dataclass(compose("config", overrides=[PRESET, "run_dir=."]))
-    GlobalHydra.instance().clear()
+    cfg = compose_config([PRESET, "run_dir=."])
     torch.manual_seed(0)
     in_channels, side = observation_shape(cfg.env)
     policy = build_policy(cfg.comm, cfg.model, side, in_channels)

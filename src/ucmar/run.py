@@ -23,17 +23,31 @@ from __future__ import annotations
 from pathlib import Path
 
 import hydra
+from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
+from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from ucmar import hydra_app
 from ucmar.cli import run_command
-from ucmar.config import ExperimentConfig
+from ucmar.config import ExperimentConfig, to_dataclass
 
 ConfigStore.instance().store(name="base_config", node=ExperimentConfig)
 # absolute, so that the app also finds it when called in-process (not as __main__)
 CONF_DIR = str(Path(__file__).resolve().parent / "conf")
+
+
+def compose_config(overrides: list[str]) -> ExperimentConfig:
+    """The config that ``python -m ucmar.run OVERRIDES`` composes, without running it (for
+    scripts such as ``benchmarks/``): Hydra's composition of ``conf/config.yaml`` with
+    ``overrides``, as the dataclass."""
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+            return to_dataclass(compose("config", overrides=list(overrides)))
+    finally:
+        GlobalHydra.instance().clear()
 
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
