@@ -20,7 +20,7 @@ STEP_KEYS = (keys.OBSERVATION, keys.POSITION, keys.GOAL, keys.ACTIVE)
 def step_record(td: TensorDictBase, expert_action: torch.Tensor) -> TensorDict:
     """The entries of :data:`STEP_KEYS` of ``td`` ``(B, N)``, with ``expert_action``; the
     observation bit-packed (:func:`pack_views`) from the step on."""
-    step = td.select(*STEP_KEYS[1:]).clone()
+    step = td.select(*(k for k in STEP_KEYS if k != keys.OBSERVATION)).clone()
     step.set(keys.OBSERVATION, pack_views(td.get(keys.OBSERVATION)))
     step.set(keys.EXPERT_ACTION, expert_action)
     return step
