@@ -198,6 +198,70 @@ def test_seeds_are_summarised_with_paired_differences_per_agent_count(tmp_path):
         S.read_seed(tmp_path / "missing")
 
 
+def test_a_reference_checkpoint_is_paired_by_seed_and_map(tmp_path):
+    """Own CSR per map (m0, m1): seed 0 1, 1; seed 1 1, 0. The references (another
+    checkpoint of each seed, sampled): seed 0 1, 0; seed 1 1, 0; an A* row of CSR 1 on
+    every map beside them is not the reference's own. Own - reference: seed 0 0, +1 (mean
+    0.5); seed 1 0, 0 (mean 0): mean of the seeds 0.25. The greedy cells get none."""
+    import json
+
+    from ucmar.analysis import gate_control_seeds as S
+
+    def write(folder, own):
+        folder.mkdir()
+        with open(folder / G.EPISODES_CSV, "w", newline="") as fh:
+            w = csv.DictWriter(fh, ["actions", "mode", "episode", "map_name", "num_agents",
+                                    "seed", "ISR", "CSR", "gate_rate",
+                                    "messages_per_agent_step"])
+            w.writeheader()
+            for actions in ("sampled", "greedy"):
+                for j, v in enumerate(own):
+                    w.writerow({"actions": actions, "mode": "own", "episode": j,
+                                "map_name": f"m{j}", "num_agents": 64, "seed": 0, "ISR": v,
+                                "CSR": v, "gate_rate": 0.5, "messages_per_agent_step": 1.0})
+
+    def reference(folder, csr, greedy=False):
+        folder.mkdir()
+        (folder / "benchmark_summary.json").write_text(json.dumps(
+            {"strategy": "ucmar", "greedy": greedy}))
+        with open(folder / "benchmark_results.csv", "w", newline="") as fh:
+            w = csv.DictWriter(fh, ["policy", "map_name", "num_agents", "seed", "ISR", "CSR",
+                                    "gate_rate", "messages_per_agent_step"])
+            w.writeheader()
+            for j, v in enumerate(csr):
+                for policy, value in (("astar", 1.0), ("ucmar", v)):
+                    w.writerow({"policy": policy, "map_name": f"m{j}", "num_agents": 64,
+                                "seed": 0, "ISR": value, "CSR": value, "gate_rate": 1.0,
+                                "messages_per_agent_step": 2.0})
+
+    write(tmp_path / "s0", [1.0, 1.0])
+    write(tmp_path / "s1", [1.0, 0.0])
+    reference(tmp_path / "r0", [1.0, 0.0])
+    reference(tmp_path / "r1", [1.0, 0.0])
+    text = S.main([str(tmp_path / "s0"), str(tmp_path / "s1"), f"reference={tmp_path / 'r0'}",
+                   f"reference={tmp_path / 'r1'}", f"out={tmp_path / 'table.md'}"])
+    rows = S.summarise([S.read_seed(tmp_path / "s0"), S.read_seed(tmp_path / "s1")],
+                       [S.read_reference(tmp_path / "r0"), S.read_reference(tmp_path / "r1")])
+    csr = next(r for r in rows if r["metric"] == "CSR" and r["actions"] == "sampled")
+    assert csr["own-reference"][0] == pytest.approx(0.25)
+    rate = next(r for r in rows if r["metric"] == "gate_rate" and r["actions"] == "sampled")
+    assert rate["own-reference"][0] == pytest.approx(-0.5)
+    assert not any("own-reference" in r for r in rows if r["actions"] == "greedy")
+    assert "| own - reference |" in text and "| sampled | 64 | CSR | 0.750" in text
+    with pytest.raises(ValueError, match="1 reference folders for 2 seeds"):
+        S.summarise([S.read_seed(tmp_path / "s0"), S.read_seed(tmp_path / "s1")],
+                    [S.read_reference(tmp_path / "r0")])
+    reference(tmp_path / "short", [1.0])
+    with pytest.raises(ValueError, match=r"lacks 1 of the 2 instances, e.g. \('m1', 64"):
+        S.summarise([S.read_seed(tmp_path / "s0")], [S.read_reference(tmp_path / "short")])
+    reference(tmp_path / "g1", [1.0, 0.0], greedy=True)
+    with pytest.raises(ValueError, match="mix greedy and sampled"):
+        S.summarise([S.read_seed(tmp_path / "s0"), S.read_seed(tmp_path / "s1")],
+                    [S.read_reference(tmp_path / "r0"), S.read_reference(tmp_path / "g1")])
+    with pytest.raises(ValueError, match="holds no benchmark_results.csv"):
+        S.read_reference(tmp_path / "s0")
+
+
 def test_seeds_of_env_episodes_are_summarised_on_sr_and_es(tmp_path):
     """Held-out env episodes (no benchmark file): SR and ES, no agent count. Two seeds of
     three episodes: own SR 1, 0.5, 1 / 0.5, 0.5, 1 against random 0.5, 0.5, 1 / 0.5, 0, 1;
