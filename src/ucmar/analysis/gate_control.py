@@ -321,7 +321,7 @@ def default_out(run: ControlRun) -> Path:
 def write(out: Path, run: ControlRun, result: dict, argv=None) -> dict:
     """The three files of the module docstring; returns what ``gate_control.json`` holds."""
     out.mkdir(parents=True, exist_ok=True)
-    meta = {"checkpoint": str(run.checkpoint.resolve()), "strategy": run.trained.comm.name,
+    meta = {"checkpoint": str(run.checkpoint), "strategy": run.trained.comm.name,
             "iteration": run.iteration, "eval_seed": run.seed, "temperature": run.temperature,
             "interval": f"{CONFIDENCE:.0%} paired Student-t over episodes "
                         "(ucmar.metrics.paired_difference)"}

@@ -466,7 +466,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
            if out is None else Path(out))
     eval_env = replace(trained.env, max_steps=spec.max_episode_steps, on_target=spec.on_target,
                        collision_system=spec.collision_system)
-    meta = {"checkpoint": str(Path(checkpoint).resolve()), "strategy": name,
+    meta = {"checkpoint": str(checkpoint), "strategy": name,
             "iteration": ckpt.get("iteration"), "benchmark": spec.describe(),
             "trained_env": asdict(trained.env), "protocol": _protocol(eval_env),
             "greedy": greedy, "temperature": temperature, "eval_seed": seed, "padded": pad}
