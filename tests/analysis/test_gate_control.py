@@ -260,6 +260,12 @@ def test_a_reference_checkpoint_is_paired_by_seed_and_map(tmp_path):
                     [S.read_reference(tmp_path / "r0"), S.read_reference(tmp_path / "g1")])
     with pytest.raises(ValueError, match="holds no benchmark_results.csv"):
         S.read_reference(tmp_path / "s0")
+    with open(tmp_path / "s1" / G.EPISODES_CSV) as fh:
+        other_count = fh.read().replace(",64,", ",32,")
+    (tmp_path / "n32").mkdir()
+    (tmp_path / "n32" / G.EPISODES_CSV).write_text(other_count)
+    with pytest.raises(ValueError, match="DIR 1 of 2 holds no greedy rows at 32 agents"):
+        S.summarise([S.read_seed(tmp_path / "s0"), S.read_seed(tmp_path / "n32")])
 
 
 def test_seeds_of_env_episodes_are_summarised_on_sr_and_es(tmp_path):

@@ -98,6 +98,10 @@ def summarise(seeds: list[list[dict]], references: list[tuple[str, dict]] | None
             for r in rows:
                 if r["actions"] == actions and count(r) == n:
                     by_mode.setdefault(r["mode"], {})[_instance(r)] = r
+            if not by_mode:
+                raise ValueError(f"DIR {len(per_seed) + 1} of {len(seeds)} holds no {actions} "
+                                 f"rows at {n} agents: every DIR must hold the same "
+                                 "instances (one agent count per call)")
             per_seed.append(by_mode)
         modes = [m for m in ("own", "random", "open") if all(m in s for s in per_seed)]
         identical = {f"{a}-{b}": sum(same_outcome(s[a][k], s[b][k]) for s in per_seed
@@ -115,7 +119,8 @@ def summarise(seeds: list[list[dict]], references: list[tuple[str, dict]] | None
                     row[f"{a}-{b}"] = seed_map_bootstrap(
                         [[float(s[a][k][metric]) - float(s[b][k][metric]) for k in s[a]]
                          for s in per_seed])
-            if references is not None and references[0][0] == actions and benchmark:
+            if (references is not None and references[0][0] == actions and benchmark
+                    and "own" in modes):
                 row[REFERENCE] = seed_map_bootstrap(
                     _reference_differences(per_seed, references, metric))
             out.append(row)
