@@ -168,23 +168,31 @@ def test_tau_exec_moves_the_student_gate_to_another_operating_point(checkpoints,
         G.main([f"checkpoint={checkpoints['ucmar']}", "tau_exec=1.5", f"out={tmp_path / 'x'}"])
 
 
+def write_benchmark_episodes(folder, cells, num_agents):
+    """A gate_control_episodes.csv on benchmark maps m0, m1, ... (episode seed 0):
+    ``cells`` maps (actions, mode) to the per-map values, each row's ISR and CSR; gate rate
+    0.5 and 1 message per agent-step throughout."""
+    folder.mkdir()
+    with open(folder / G.EPISODES_CSV, "w", newline="") as fh:
+        w = csv.DictWriter(fh, ["actions", "mode", "episode", "map_name", "num_agents", "seed",
+                                "ISR", "CSR", "gate_rate", "messages_per_agent_step"])
+        w.writeheader()
+        for (actions, mode), values in cells.items():
+            for j, v in enumerate(values):
+                w.writerow({"actions": actions, "mode": mode, "episode": j,
+                            "map_name": f"m{j}", "num_agents": num_agents, "seed": 0,
+                            "ISR": v, "CSR": v, "gate_rate": 0.5,
+                            "messages_per_agent_step": 1.0})
+
+
 def test_seeds_are_summarised_with_paired_differences_per_agent_count(tmp_path):
     """Two seeds, two instances each at 32 agents: own CSR 1, 1 / 1, 0; random 0, 1 / 0, 0;
     so own - random is +1, 0 (seed 0) and +1, 0 (seed 1): mean 0.5."""
     from ucmar.analysis import gate_control_seeds as S
 
     def write(folder, own, random):
-        folder.mkdir()
-        with open(folder / G.EPISODES_CSV, "w", newline="") as fh:
-            w = csv.DictWriter(fh, ["actions", "mode", "episode", "map_name", "num_agents",
-                                    "seed", "ISR", "CSR", "gate_rate",
-                                    "messages_per_agent_step"])
-            w.writeheader()
-            for mode, values in (("own", own), ("random", random)):
-                for j, v in enumerate(values):
-                    w.writerow({"actions": "sampled", "mode": mode, "episode": j,
-                                "map_name": f"m{j}", "num_agents": 32, "seed": 0, "ISR": v,
-                                "CSR": v, "gate_rate": 0.5, "messages_per_agent_step": 1.0})
+        write_benchmark_episodes(folder, {("sampled", "own"): own, ("sampled", "random"): random},
+                                 num_agents=32)
 
     write(tmp_path / "s0", [1.0, 1.0], [0.0, 1.0])
     write(tmp_path / "s1", [1.0, 0.0], [0.0, 0.0])
@@ -208,17 +216,8 @@ def test_a_reference_checkpoint_is_paired_by_seed_and_map(tmp_path):
     from ucmar.analysis import gate_control_seeds as S
 
     def write(folder, own):
-        folder.mkdir()
-        with open(folder / G.EPISODES_CSV, "w", newline="") as fh:
-            w = csv.DictWriter(fh, ["actions", "mode", "episode", "map_name", "num_agents",
-                                    "seed", "ISR", "CSR", "gate_rate",
-                                    "messages_per_agent_step"])
-            w.writeheader()
-            for actions in ("sampled", "greedy"):
-                for j, v in enumerate(own):
-                    w.writerow({"actions": actions, "mode": "own", "episode": j,
-                                "map_name": f"m{j}", "num_agents": 64, "seed": 0, "ISR": v,
-                                "CSR": v, "gate_rate": 0.5, "messages_per_agent_step": 1.0})
+        write_benchmark_episodes(folder, {("sampled", "own"): own, ("greedy", "own"): own},
+                                 num_agents=64)
 
     def reference(folder, csr, greedy=False):
         folder.mkdir()
