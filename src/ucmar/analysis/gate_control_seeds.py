@@ -107,6 +107,9 @@ def summarise(seeds: list[list[dict]], references: list[tuple[str, dict]] | None
         identical = {f"{a}-{b}": sum(same_outcome(s[a][k], s[b][k]) for s in per_seed
                                      for k in s[a])
                      for a, b in DIFFERENCES if a in modes and b in modes}
+        paired = (_reference_pairs(per_seed, references)
+                  if references is not None and references[0][0] == actions and benchmark
+                  and "own" in modes else None)
         for metric in metrics:
             row = {"actions": actions, "agents": n, "metric": metric,
                    "instances": len(per_seed[0].get("own", {})), "seeds": len(per_seed),
@@ -119,17 +122,16 @@ def summarise(seeds: list[list[dict]], references: list[tuple[str, dict]] | None
                     row[f"{a}-{b}"] = seed_map_bootstrap(
                         [[float(s[a][k][metric]) - float(s[b][k][metric]) for k in s[a]]
                          for s in per_seed])
-            if (references is not None and references[0][0] == actions and benchmark
-                    and "own" in modes):
+            if paired is not None:
                 row[REFERENCE] = seed_map_bootstrap(
-                    _reference_differences(per_seed, references, metric))
+                    [[float(o[metric]) - float(f[metric]) for o, f in pairs] for pairs in paired])
             out.append(row)
     return out
 
 
-def _reference_differences(per_seed: list[dict], references, metric: str) -> list[list]:
-    """Per seed, own minus the reference on every instance of mode ``own``."""
-    groups = []
+def _reference_pairs(per_seed: list[dict], references) -> list[list[tuple[dict, dict]]]:
+    """Per seed, the (own row, reference row) of every instance of mode ``own``."""
+    paired = []
     for by_mode, (_, ref) in zip(per_seed, references):
         own = {_benchmark_instance(r): r for r in by_mode["own"].values()}
         missing = sorted(set(own) - set(ref))
@@ -137,8 +139,8 @@ def _reference_differences(per_seed: list[dict], references, metric: str) -> lis
             raise ValueError(f"the reference lacks {len(missing)} of the {len(own)} "
                              f"instances, e.g. {missing[0]}: it must be evaluated on the "
                              "same benchmark file")
-        groups.append([float(own[k][metric]) - float(ref[k][metric]) for k in own])
-    return groups
+        paired.append([(row, ref[k]) for k, row in own.items()])
+    return paired
 
 
 def markdown(rows: list[dict]) -> str:
