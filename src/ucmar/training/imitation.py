@@ -53,8 +53,9 @@ from ucmar.training.schedules import schedule_factor
 
 DEMONSTRATION_STREAM = 0x494D  # mixed into the run seed: the demonstrations' own instances
 # bumped whenever the code that makes demonstrations changes what it makes: cached
-# demonstrations of another version are stale (2: bit-packed views)
-DATA_VERSION = 2
+# demonstrations of another version are stale (2: bit-packed views; 3: benchmark_mazes is
+# the benchmark's own maze generator)
+DATA_VERSION = 3
 
 
 def demonstration_seed(seed: int) -> int:

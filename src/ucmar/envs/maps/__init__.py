@@ -27,8 +27,9 @@ Every generator takes ``(num_agents, seed, size=None, **options)``, draws all it
 randomness from ``numpy.random.default_rng(seed)`` (same seed -> identical instance) and
 returns a :class:`MapInstance` (unpadded ``(H, W)`` bool obstacles, ``(N, 2)`` int64
 ``(row, col)`` starts and goals, a name). Starts are distinct, goals are distinct, no
-agent starts on its goal, and each start can reach its goal (4-connected). ``random``
-reproduces ``pogema_v0`` exactly; the other families put all agents in one component.
+agent starts on its goal, and each start can reach its goal (4-connected). ``random`` and
+the benchmark families place agents as ``pogema_v0`` does (each start in its goal's
+component); the other families put all agents in one component.
 Bad arguments raise ``ValueError`` naming the value and what is allowed.
 
 Helpers: :func:`bfs_distances` (vectorised distance maps to all goals at once),

@@ -1,17 +1,21 @@
 """The POGEMA benchmark's map distributions: ``benchmark_random`` and ``benchmark_mazes``.
 
-The POGEMA benchmark draws each map's shape and obstacle density per seed, the way
-pogema-toolbox's ``MapRangeSettings.sample(seed)`` does: with
-``rng = numpy.random.default_rng(seed)``, ``width = rng.integers(size_min, size_max + 1)``,
-then ``height`` the same way, then ``density = rng.uniform(density_min, density_max)``
-(defaults: 17-21 cells, density 0.1-0.3). These generators reproduce that draw and build
-the map with an existing family:
+The POGEMA benchmark draws each map's parameters per seed, and these generators reproduce
+that draw:
 
-* ``benchmark_random``: :func:`~ucmar.envs.maps.random_maps.generate_random` (POGEMA's own
+* ``benchmark_random``: the shape and obstacle density the way pogema-toolbox's
+  ``MapRangeSettings.sample(seed)`` draws them (with ``rng = numpy.random.default_rng(seed)``,
+  ``width = rng.integers(size_min, size_max + 1)``, then ``height`` the same way, then
+  ``density = rng.uniform(density_min, density_max)``; defaults: 17-21 cells, density
+  0.1-0.3), then :func:`~ucmar.envs.maps.random_maps.generate_random` (POGEMA's own
   obstacle and start/goal code) at ``(height, width)`` and ``density``, with the same seed.
-* ``benchmark_mazes``: :func:`~ucmar.envs.maps.mazes.generate_maze` at ``(height, width)``
-  (ucmar's maze generator, not pogema-toolbox's: the shapes follow the benchmark, the
-  corridor structure is ucmar's; ``density`` is not used by mazes).
+* ``benchmark_mazes``: the benchmark's own maze generator
+  (:mod:`~ucmar.envs.maps.wall_growth`: pogema-toolbox's ``MazeRangeSettings`` draw and
+  ``MazeGenerator``, a wall-growing generator from PRIMAL2; the same seed gives the same
+  map, which reproduces the benchmark's 128 published Mazes at seeds 0-127), with
+  POGEMA's own start and goal placement for the same seed. Its sides are odd (17, 19 or
+  21). Before 2026-12-22 this family drew ucmar's ``mazes`` generator (a recursive
+  backtracker, corridors one cell wide everywhere) at the drawn shape instead.
 
 A batched env needs one map shape, so the map is padded at the bottom and the right to
 ``size_max x size_max`` (``pad=True``, the default) the way POGEMA draws the world around a
@@ -30,8 +34,8 @@ from __future__ import annotations
 import numpy as np
 
 from .common import MapInstance, check_float, check_int, check_seed, pad_like_pogema
-from .mazes import generate_maze
-from .random_maps import generate_random
+from .random_maps import generate_random, pogema_starts_goals
+from .wall_growth import sample_maze_settings, wall_growth_obstacles
 
 __all__ = ["generate_benchmark_mazes", "generate_benchmark_random", "sample_shape"]
 
@@ -63,29 +67,40 @@ def _check_padded_size(size, size_max: int, pad: bool) -> None:
                      + (f" or {size_max}" if pad else ""))
 
 
-def _generate(build, kind: str, num_agents, seed, size, size_min, size_max, density_min,
-              density_max, pad) -> MapInstance:
-    if not isinstance(pad, bool | np.bool_):
-        raise ValueError(f"pad={pad!r} is not valid; expected True or False")
-    height, width, density = sample_shape(seed, size_min, size_max, density_min, density_max)
-    _check_padded_size(size, size_max, pad)
-    inst = build(num_agents, seed, (height, width), density)
-    drawn = f"-d{density:.3f}" if kind == "random" else ""
-    name = f"benchmark-{kind}-{height}x{width}{drawn}-n{num_agents}-s{seed}"
+def _finish(inst: MapInstance, name: str, size_max: int, pad: bool) -> MapInstance:
     return pad_like_pogema(inst, (size_max, size_max), name) if pad else MapInstance(
         obstacles=inst.obstacles, starts=inst.starts, goals=inst.goals, name=name)
+
+
+def _check_pad(pad) -> None:
+    if not isinstance(pad, bool | np.bool_):
+        raise ValueError(f"pad={pad!r} is not valid; expected True or False")
 
 
 def generate_benchmark_random(num_agents: int, seed: int, size=None, *, size_min: int = SIZE_MIN,
                               size_max: int = SIZE_MAX, density_min: float = DENSITY_MIN,
                               density_max: float = DENSITY_MAX, pad: bool = True) -> MapInstance:
     """A POGEMA random map of the benchmark's drawn shape and density (module docstring)."""
-    return _generate(lambda n, s, shape, d: generate_random(n, s, shape, density=d), "random",
-                     num_agents, seed, size, size_min, size_max, density_min, density_max, pad)
+    _check_pad(pad)
+    height, width, density = sample_shape(seed, size_min, size_max, density_min, density_max)
+    _check_padded_size(size, size_max, pad)
+    inst = generate_random(num_agents, seed, (height, width), density=density)
+    name = f"benchmark-random-{height}x{width}-d{density:.3f}-n{num_agents}-s{seed}"
+    return _finish(inst, name, size_max, pad)
 
 
 def generate_benchmark_mazes(num_agents: int, seed: int, size=None, *, size_min: int = SIZE_MIN,
                              size_max: int = SIZE_MAX, pad: bool = True) -> MapInstance:
-    """A ucmar maze of the benchmark's drawn shape (module docstring)."""
-    return _generate(lambda n, s, shape, d: generate_maze(n, s, shape), "mazes",
-                     num_agents, seed, size, size_min, size_max, DENSITY_MIN, DENSITY_MAX, pad)
+    """A maze of the benchmark's own generator for ``seed``, POGEMA's placement (module
+    docstring)."""
+    _check_pad(pad)
+    n = check_int("num_agents", num_agents, minimum=1)
+    settings = sample_maze_settings(seed, size_min, size_max)
+    _check_padded_size(size, size_max, pad)
+    obstacles = wall_growth_obstacles(settings, seed)
+    height, width = obstacles.shape
+    starts, goals = pogema_starts_goals(obstacles, n, seed, f"maze ({height}x{width}, "
+                                        f"seed={seed})")
+    name = f"benchmark-mazes-{height}x{width}-n{n}-s{seed}"
+    return _finish(MapInstance(obstacles=obstacles, starts=starts, goals=goals, name=name),
+                   name, size_max, pad)

@@ -36,7 +36,7 @@ from .common import (
     sample_starts_goals,
 )
 
-__all__ = ["generate_random", "DEFAULT_SIZE", "DEFAULT_DENSITY"]
+__all__ = ["generate_random", "pogema_starts_goals", "DEFAULT_SIZE", "DEFAULT_DENSITY"]
 
 DEFAULT_SIZE = 16
 DEFAULT_DENSITY = 0.2  # the experiments' density; POGEMA's GridConfig default is 0.3
@@ -50,7 +50,7 @@ def generate_random(num_agents: int, seed: int, size=None, *, density: float = D
     See the module docstring for the exact procedure.
     """
     from pogema import GridConfig
-    from pogema.generator import generate_obstacles, generate_positions_and_targets_fast
+    from pogema.generator import generate_obstacles
 
     n = check_int("num_agents", num_agents, minimum=1)
     seed = check_seed(seed)
@@ -66,15 +66,30 @@ def generate_random(num_agents: int, seed: int, size=None, *, density: float = D
         rng.binomial(1, density, (h, w))  # consume POGEMA's draws: decorrelate the placement
         starts, goals = sample_starts_goals(obstacles, n, rng)
     else:
-        starts_l, goals_l = generate_positions_and_targets_fast(obstacles.astype(np.int64), config)
-        starts = np.asarray(starts_l, dtype=np.int64).reshape(-1, 2)
-        goals = np.asarray(goals_l, dtype=np.int64).reshape(-1, 2)
-        placed = int(np.sum(np.all(goals >= 0, axis=1))) if len(goals) else 0
-        if len(starts) < n or placed < n:
-            raise ValueError(
-                f"num_agents={n} is too many for this random map (size {h}x{w}, "
-                f"density={density}, seed={seed}): POGEMA placed only {min(len(starts), placed)} "
-                f"agents among {int((~obstacles).sum())} free cells; lower num_agents or density")
-        starts, goals = starts[:n], goals[:n]
+        starts, goals = pogema_starts_goals(obstacles, n, seed,
+                                            f"random map (size {h}x{w}, density={density}, "
+                                            f"seed={seed})")
     name = f"random-{h}x{w}-d{density:g}-n{n}-s{seed}" + ("-1c" if single_component else "")
     return MapInstance(obstacles=obstacles, starts=starts, goals=goals, name=name)
+
+
+def pogema_starts_goals(obstacles: np.ndarray, num_agents: int, seed: int, what: str
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, 2)`` starts and goals that ``pogema_v0`` places on ``obstacles`` for ``seed``
+    (``pogema.generator.generate_positions_and_targets_fast``, module docstring), or a
+    ValueError naming ``what`` if it cannot place ``num_agents``."""
+    from pogema import GridConfig
+    from pogema.generator import generate_positions_and_targets_fast
+
+    h, w = obstacles.shape
+    config = GridConfig(seed=seed, height=h, width=w, num_agents=num_agents)
+    starts_l, goals_l = generate_positions_and_targets_fast(obstacles.astype(np.int64), config)
+    starts = np.asarray(starts_l, dtype=np.int64).reshape(-1, 2)
+    goals = np.asarray(goals_l, dtype=np.int64).reshape(-1, 2)
+    placed = int(np.sum(np.all(goals >= 0, axis=1))) if len(goals) else 0
+    if len(starts) < num_agents or placed < num_agents:
+        raise ValueError(
+            f"num_agents={num_agents} is too many for this {what}: POGEMA placed only "
+            f"{min(len(starts), placed)} agents among {int((~obstacles).sum())} free cells; "
+            f"lower num_agents or density")
+    return starts[:num_agents], goals[:num_agents]
