@@ -6,7 +6,8 @@
 # the paper): on these mazes LaCAM solves every 8-24-agent instance measured, 0.94 at 32,
 # 0.84 at 48 and 0.50 at 64 (python -m ucmar.analysis.planner_reference). The 16 agents were
 # chosen on the stand-in mazes of before 2026-12-22 (LaCAM solved half the 32-agent ones
-# there) and are not yet re-chosen on these. The rest as
+# there) and are not re-chosen on these: cloning at 32 and 48 agents was not shown better
+# (docs/results/pogema_benchmark/mazes_2026-12-22.md). The rest as
 # pogema_benchmark_random: guidance channels, sender offsets, every agent in the radius.
 defaults:
   - pogema_benchmark_random
