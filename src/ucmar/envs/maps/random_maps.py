@@ -68,16 +68,16 @@ def generate_random(num_agents: int, seed: int, size=None, *, density: float = D
     else:
         starts, goals = pogema_starts_goals(obstacles, n, seed,
                                             f"random map (size {h}x{w}, density={density}, "
-                                            f"seed={seed})")
+                                            f"seed={seed})", "lower num_agents or density")
     name = f"random-{h}x{w}-d{density:g}-n{n}-s{seed}" + ("-1c" if single_component else "")
     return MapInstance(obstacles=obstacles, starts=starts, goals=goals, name=name)
 
 
-def pogema_starts_goals(obstacles: np.ndarray, num_agents: int, seed: int, what: str
-                        ) -> tuple[np.ndarray, np.ndarray]:
+def pogema_starts_goals(obstacles: np.ndarray, num_agents: int, seed: int, what: str,
+                        remedy: str = "lower num_agents") -> tuple[np.ndarray, np.ndarray]:
     """``(N, 2)`` starts and goals that ``pogema_v0`` places on ``obstacles`` for ``seed``
     (``pogema.generator.generate_positions_and_targets_fast``, module docstring), or a
-    ValueError naming ``what`` if it cannot place ``num_agents``."""
+    ValueError naming ``what`` and ``remedy`` if it cannot place ``num_agents``."""
     from pogema import GridConfig
     from pogema.generator import generate_positions_and_targets_fast
 
@@ -91,5 +91,5 @@ def pogema_starts_goals(obstacles: np.ndarray, num_agents: int, seed: int, what:
         raise ValueError(
             f"num_agents={num_agents} is too many for this {what}: POGEMA placed only "
             f"{min(len(starts), placed)} agents among {int((~obstacles).sum())} free cells; "
-            f"lower num_agents or density")
+            f"{remedy}")
     return starts[:num_agents], goals[:num_agents]
