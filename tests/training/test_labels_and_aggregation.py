@@ -137,6 +137,48 @@ def test_several_agent_counts_are_cloned_each_in_minibatches_of_its_own(tiny, tm
     assert len(seen) == sum(per_set)  # every minibatch of both sets, once
 
 
+def test_an_extra_set_is_planned_on_its_own_family_with_its_own_count_and_episodes(tiny,
+                                                                                  tmp_path):
+    cfg = cloning_config(tiny, "extra", tmp_path, epochs=1)
+    extra = {"family": "mazes", "agents": 2, "episodes": 2}
+    cfg = replace(cfg, algo=replace(cfg.algo, imitation=replace(
+        cfg.algo.imitation, agents=[3], extra_sets=[extra])))
+    validate(cfg)
+    sets, summary = imitation.demonstration_sets(cfg)
+    assert [d.get(keys.ACTIVE).shape[1] for d in sets] == [3, 2]
+    assert summary["solved_kept"] == cfg.algo.imitation.episodes + 2
+    # the second set is what the planner gives on a mazes env of 2 agents, built by hand:
+    # the env's other settings, and not the random family's density option
+    mazes = replace(cfg.env, family="mazes", num_agents=2, map_options={})
+    expected, _ = imitation.collect_demonstrations(
+        mazes, 2, seed=cfg.seed, gamma=cfg.algo.gamma, attempts=cfg.algo.imitation.attempts,
+        num_envs=cfg.algo.num_envs, expert=cfg.algo.imitation.expert)
+    assert sets[1].shape == expected.shape
+    for key in (keys.OBSERVATION, keys.POSITION, keys.EXPERT_ACTION):
+        assert torch.equal(sets[1].get(key), expected.get(key)), key
+    on_random, _ = imitation.collect_demonstrations(
+        replace(cfg.env, num_agents=2), 2, seed=cfg.seed, gamma=cfg.algo.gamma,
+        attempts=cfg.algo.imitation.attempts, num_envs=cfg.algo.num_envs,
+        expert=cfg.algo.imitation.expert)
+    assert not torch.equal(on_random.get(keys.OBSERVATION)[0], expected.get(keys.OBSERVATION)[0])
+
+
+@pytest.mark.parametrize("extra, named", [
+    ({"family": "maze", "agents": 4, "episodes": 2}, "extra_sets[0].family='maze'"),
+    ({"family": "file", "agents": 4, "episodes": 2}, "extra_sets[0].family='file'"),
+    ({"family": "mazes", "agents": 0, "episodes": 2}, "extra_sets[0].agents=0"),
+    ({"family": "mazes", "agents": 4, "episodes": True}, "extra_sets[0].episodes=True"),
+    ({"family": "mazes", "agents": 4}, "extra_sets[0]="),
+    ({"family": "random", "agents": 3, "episodes": 2}, "extra_sets[0]="),  # env's own set
+])
+def test_bad_extra_sets_are_refused_by_name(tmp_path, extra, named):
+    cfg = tiny_config(tmp_path)
+    icfg = replace(cfg.algo.imitation, episodes=4, extra_sets=[extra])
+    with pytest.raises(ConfigError, match=f"algo.imitation.{named}".replace("[", r"\[")
+                       .replace("]", r"\]")):
+        validate(replace(cfg, algo=replace(cfg.algo, imitation=icfg)))
+
+
 def test_the_expert_plans_from_a_mid_episode_state_with_agents_on_their_goals():
     free = np.zeros((3, 3), dtype=bool)
     # agent 0 already home at (1, 1), in the way of agent 1 going (1, 0) -> (1, 2)

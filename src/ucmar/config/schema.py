@@ -153,6 +153,11 @@ class ImitationConfig:
     # the agent counts of the demonstrations, `episodes` at each (ucmar.training.imitation);
     # null: env.num_agents alone (beyond the paper; MAPF-GPT mixes counts)
     agents: list[int] | None = None
+    # more demonstration sets, cloned beside those of `agents`, each from a map family of its
+    # own: {family, agents, episodes} (an agent count and the episodes at it; the env's other
+    # settings, the family's own map options), e.g. Mazes beside Random (beyond the paper;
+    # MAPF-GPT mixes families). The rounds of data aggregation play env.family alone
+    extra_sets: list[dict] = field(default_factory=list)
     # label hygiene (ucmar.training.labels; MAPF-GPT's): the largest share of the cloned
     # labels that are "wait on my own goal" (the others of them are left out of the
     # cross-entropy); null: every label

@@ -98,6 +98,8 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
             or len(set(icfg.agents)) != len(icfg.agents)):
         bad("algo.imitation.agents", icfg.agents,
             "null or a list of distinct integers >= 1, e.g. [32,64]")
+    check_extra_sets(icfg.extra_sets, [(cfg.env.family, n)
+                                       for n in icfg.agents or [cfg.env.num_agents]])
     if icfg.round_agents is not None and (
             not isinstance(icfg.round_agents, list | tuple) or not icfg.round_agents
             or any(not isinstance(n, int) or isinstance(n, bool) or n < 1
@@ -209,6 +211,39 @@ def check_horizon(cfg: ExperimentConfig) -> None:
             f"episode would be cut at {cfg.algo.rollout_steps} steps; set "
             f"algo.rollout_steps={cfg.env.max_steps} (or more), or env.max_steps<="
             f"{cfg.algo.rollout_steps}")
+
+
+EXTRA_SET_KEYS = ("family", "agents", "episodes")
+
+
+def check_extra_sets(extra_sets, taken: list[tuple[str, int]]) -> None:
+    """Refuse ``algo.imitation.extra_sets`` unless it is a list of ``{family, agents,
+    episodes}``: a map family (not ``file``, whose map options are the env's own), an agent
+    count >= 1 and a number of episodes >= 1, each (family, count) once, none of ``taken``
+    (the sets of ``algo.imitation.agents`` on ``env.family``)."""
+    path = "algo.imitation.extra_sets"
+    example = "e.g. [{family:benchmark_mazes,agents:32,episodes:500}]"
+    if not isinstance(extra_sets, list | tuple):
+        raise ConfigError(f"{path}={extra_sets!r} is not valid; expected a list, {example}")
+    families = sorted(set(MAP_FAMILY_NAMES) - {"file"})
+    for i, extra in enumerate(extra_sets):
+        where = f"{path}[{i}]"
+        if not isinstance(extra, dict) or sorted(extra) != sorted(EXTRA_SET_KEYS):
+            raise ConfigError(f"{where}={extra!r} is not valid; expected the keys "
+                              f"{list(EXTRA_SET_KEYS)}, {example}")
+        if extra["family"] not in families:
+            raise ConfigError(f"{where}.family={extra['family']!r} is not valid; expected "
+                              f"one of {families}")
+        for name in ("agents", "episodes"):
+            n = extra[name]
+            if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+                raise ConfigError(f"{where}.{name}={n!r} is not valid; expected an integer "
+                                  ">= 1")
+        here = (extra["family"], extra["agents"])
+        if here in taken:
+            raise ConfigError(f"{where}={extra!r} is not valid; expected a (family, agents) "
+                              f"that no other demonstration set has (taken: {taken})")
+        taken = [*taken, here]
 
 
 def _get(cfg, path: str):

@@ -414,6 +414,29 @@ def at_count(cfg: ExperimentConfig, num_agents: int) -> ExperimentConfig:
     return replace(cfg, env=replace(cfg.env, num_agents=num_agents))
 
 
+def in_family(cfg: ExperimentConfig, family: str, num_agents: int,
+              episodes: int) -> ExperimentConfig:
+    """``cfg`` whose demonstrations are ``episodes`` episodes of ``num_agents`` agents on maps
+    of ``family`` (an entry of ``algo.imitation.extra_sets``): the env's other settings, the
+    family's own map options (the env's are those of ``env.family``)."""
+    env = replace(cfg.env, family=family, num_agents=num_agents,
+                  map_options=cfg.env.map_options if family == cfg.env.family else {})
+    algo = replace(cfg.algo, imitation=replace(cfg.algo.imitation, episodes=episodes))
+    return replace(cfg, env=env, algo=algo)
+
+
+def set_configs(cfg: ExperimentConfig) -> list[tuple[ExperimentConfig, int]]:
+    """The config of each demonstration set, with the salt of its label hygiene: every count
+    of :func:`agent_counts` on ``env.family`` (salt: the count), then each of
+    ``algo.imitation.extra_sets`` in its order (salt: ``10**6`` times its place, plus the
+    count)."""
+    main = [(at_count(cfg, n), n) for n in agent_counts(cfg)]
+    extra = [(in_family(cfg, e["family"], e["agents"], e["episodes"]),
+              10**6 * (i + 1) + e["agents"])
+             for i, e in enumerate(cfg.algo.imitation.extra_sets)]
+    return main + extra
+
+
 def with_labels(demos: TensorDict, cfg: ExperimentConfig, salt: int = 0) -> tuple[TensorDict, dict]:
     """``demos`` with the :data:`~ucmar.keys.CLONED` mask of label hygiene
     (``algo.imitation.goal_wait_cap`` / ``dedup``; :func:`ucmar.training.labels.cloned_mask`),
@@ -429,13 +452,14 @@ def with_labels(demos: TensorDict, cfg: ExperimentConfig, salt: int = 0) -> tupl
 
 def demonstration_sets(cfg: ExperimentConfig, *, sink: Sink | None = None
                        ) -> tuple[list[TensorDict], dict]:
-    """The demonstrations of every count of :func:`agent_counts` (:func:`demonstrations`,
-    one set each), with their label masks, and one summary (counts summed; with label
-    hygiene, the shares of the labels kept)."""
+    """The demonstrations of every set of :func:`set_configs` (:func:`demonstrations`, one
+    set each: each count of :func:`agent_counts`, then ``algo.imitation.extra_sets``), with
+    their label masks, and one summary (counts summed; with label hygiene, the shares of the
+    labels kept)."""
     sets, totals = [], {}
-    for n in agent_counts(cfg):
-        demos, summary = demonstrations(at_count(cfg, n), sink=sink)
-        demos, labels = with_labels(demos, cfg, salt=n)
+    for set_cfg, salt in set_configs(cfg):
+        demos, summary = demonstrations(set_cfg, sink=sink)
+        demos, labels = with_labels(demos, cfg, salt=salt)
         sets.append(demos)
         for k, v in {**summary, **labels}.items():
             totals[k] = totals.get(k, 0) + v
