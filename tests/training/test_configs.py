@@ -103,11 +103,17 @@ def test_benchmark_preset_clones_the_planner_alone_with_sender_offsets(comm):
     assert imitation.round_agents == [64]
 
 
-def test_the_mazes_preset_clones_lacam_without_aggregation():
+def test_the_mazes_preset_clones_lacam_on_mazes_with_the_random_presets_sets_beside():
     cfg = validate(to_dataclass(compose_cfg(["+experiment=pogema_benchmark_mazes", "run_dir=."])))
-    assert (cfg.env.family, cfg.env.num_agents) == ("benchmark_mazes", 16)
-    assert (cfg.algo.imitation.expert, cfg.algo.imitation.rounds) == ("lacam", 0)
-    assert cfg.algo.imitation.agents is None  # 16 agents alone, not the Random preset's counts
+    imitation = cfg.algo.imitation
+    assert (cfg.env.family, cfg.env.num_agents) == ("benchmark_mazes", 32)
+    assert (imitation.expert, imitation.rounds, imitation.episodes) == ("lacam", 0, 500)
+    assert imitation.agents is None  # 32 agents alone on Mazes, not the Random preset's counts
+    # the Random preset's two sets beside them: its family, counts and episodes
+    random = to_dataclass(compose_cfg(["+experiment=pogema_benchmark_random", "run_dir=."]))
+    assert imitation.extra_sets == [
+        {"family": random.env.family, "agents": n, "episodes": random.algo.imitation.episodes}
+        for n in random.algo.imitation.agents]
 
 
 @pytest.mark.parametrize("comm", sorted(p.stem for p in (CONF / "comm").glob("*.yaml")))
