@@ -50,6 +50,7 @@ def check_experiment(cfg) -> CheckedRun:
     cfg = validate(to_dataclass(cfg))
     check_backend(cfg.logger)
     check_env(cfg.env, train_seed=cfg.seed, eval_seed=cfg.eval.seed)
+    check_extra_set_envs(cfg)
     check_policy(cfg)
     return CheckedRun(cfg, resume_state(cfg))  # the run folder, and the checkpoint resumed
 
@@ -81,6 +82,22 @@ def check_env(env: EnvConfig, *, train_seed: int, eval_seed: int) -> None:
     except ENV_ARGUMENT_ERRORS as exc:
         text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         raise ConfigError(f"env: {text}") from exc
+
+
+def check_extra_set_envs(cfg: ExperimentConfig) -> None:
+    """Raise :class:`ConfigError` naming the set if the env of an entry of
+    ``algo.imitation.extra_sets`` cannot be built (e.g. a map that cannot hold its agents),
+    before the other sets are planned."""
+    from ucmar.envs.factory import ENV_ARGUMENT_ERRORS, make_env_from_config
+    from ucmar.training.imitation import in_family
+
+    for i, extra in enumerate(cfg.algo.imitation.extra_sets):
+        env = in_family(cfg, extra["family"], extra["agents"], extra["episodes"]).env
+        try:
+            make_env_from_config(env, num_envs=None, seed=cfg.seed, split="train")
+        except ENV_ARGUMENT_ERRORS as exc:
+            text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+            raise ConfigError(f"algo.imitation.extra_sets[{i}]: env: {text}") from exc
 
 
 def finished_run_summary(run: CheckedRun) -> dict | None:

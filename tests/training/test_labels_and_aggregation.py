@@ -179,6 +179,28 @@ def test_bad_extra_sets_are_refused_by_name(tmp_path, extra, named):
         validate(replace(cfg, algo=replace(cfg.algo, imitation=icfg)))
 
 
+def test_an_extra_set_whose_env_cannot_be_built_is_refused_before_any_planning(tmp_path,
+                                                                             monkeypatch):
+    from ucmar import preflight
+
+    def no_planning(*args, **kwargs):
+        raise AssertionError("planned before the check")
+    monkeypatch.setattr(imitation, "collect_demonstrations", no_planning)
+    cfg = tiny_config(tmp_path)  # 8x8 maps: 200 agents do not fit on a maze
+    icfg = replace(cfg.algo.imitation, episodes=2, extra_sets=[
+        {"family": "mazes", "agents": 200, "episodes": 2}])
+    with pytest.raises(ConfigError, match=r"algo\.imitation\.extra_sets\[0\]: env:"):
+        preflight.check_experiment(replace(cfg, algo=replace(cfg.algo, imitation=icfg)))
+
+
+def test_extra_sets_without_cloning_are_refused(tmp_path):
+    cfg = tiny_config(tmp_path)
+    icfg = replace(cfg.algo.imitation, episodes=0, extra_sets=[
+        {"family": "mazes", "agents": 2, "episodes": 2}])
+    with pytest.raises(ConfigError, match="algo.imitation.extra_sets=.*episodes=0"):
+        validate(replace(cfg, algo=replace(cfg.algo, imitation=icfg)))
+
+
 def test_the_expert_plans_from_a_mid_episode_state_with_agents_on_their_goals():
     free = np.zeros((3, 3), dtype=bool)
     # agent 0 already home at (1, 1), in the way of agent 1 going (1, 0) -> (1, 2)

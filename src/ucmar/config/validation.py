@@ -98,6 +98,9 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
             or len(set(icfg.agents)) != len(icfg.agents)):
         bad("algo.imitation.agents", icfg.agents,
             "null or a list of distinct integers >= 1, e.g. [32,64]")
+    if icfg.extra_sets and not episodes:
+        bad("algo.imitation.extra_sets", icfg.extra_sets,
+            "[] with algo.imitation.episodes=0 (no cloning runs)")
     check_extra_sets(icfg.extra_sets, [(cfg.env.family, n)
                                        for n in icfg.agents or [cfg.env.num_agents]])
     if icfg.round_agents is not None and (
