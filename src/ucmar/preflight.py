@@ -70,34 +70,32 @@ def check_policy(cfg: ExperimentConfig) -> None:
         raise ConfigError(f"comm/model: {exc}") from exc
 
 
-def check_env(env: EnvConfig, *, train_seed: int, eval_seed: int) -> None:
-    """Raise :class:`ConfigError` with the env's own message if ``env`` cannot be built:
-    the env that training and evaluation build, whose construction validates every argument
-    and generates the first instance of its split."""
+def check_env(env: EnvConfig, *, train_seed: int, eval_seed: int | None = None,
+              name: str = "env") -> None:
+    """Raise :class:`ConfigError` with the env's own message, after ``name``, if ``env``
+    cannot be built: the env that training (and, with ``eval_seed``, evaluation) builds,
+    whose construction validates every argument and generates the first instance of its
+    split."""
     from ucmar.envs.factory import ENV_ARGUMENT_ERRORS, make_env_from_config
 
     try:
         make_env_from_config(env, num_envs=None, seed=train_seed, split="train")
-        make_env_from_config(env, num_envs=None, seed=eval_seed, split="eval")
+        if eval_seed is not None:
+            make_env_from_config(env, num_envs=None, seed=eval_seed, split="eval")
     except ENV_ARGUMENT_ERRORS as exc:
         text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        raise ConfigError(f"env: {text}") from exc
+        raise ConfigError(f"{name}: {text}") from exc
 
 
 def check_extra_set_envs(cfg: ExperimentConfig) -> None:
-    """Raise :class:`ConfigError` naming the set if the env of an entry of
-    ``algo.imitation.extra_sets`` cannot be built (e.g. a map that cannot hold its agents),
-    before the other sets are planned."""
-    from ucmar.envs.factory import ENV_ARGUMENT_ERRORS, make_env_from_config
+    """:func:`check_env` of the env of each entry of ``algo.imitation.extra_sets`` (its
+    training split, where its demonstrations are planned), named by the entry, so that a
+    set whose maps cannot hold its agents is refused before the other sets are planned."""
     from ucmar.training.imitation import in_family
 
     for i, extra in enumerate(cfg.algo.imitation.extra_sets):
         env = in_family(cfg, extra["family"], extra["agents"], extra["episodes"]).env
-        try:
-            make_env_from_config(env, num_envs=None, seed=cfg.seed, split="train")
-        except ENV_ARGUMENT_ERRORS as exc:
-            text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-            raise ConfigError(f"algo.imitation.extra_sets[{i}]: env: {text}") from exc
+        check_env(env, train_seed=cfg.seed, name=f"algo.imitation.extra_sets[{i}]: env")
 
 
 def finished_run_summary(run: CheckedRun) -> dict | None:
