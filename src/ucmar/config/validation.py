@@ -94,7 +94,7 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
             "0 / null with comm.messenger='none' (there is no message)")
     if icfg.agents is not None and (
             not isinstance(icfg.agents, list | tuple) or not icfg.agents
-            or any(not isinstance(n, int) or isinstance(n, bool) or n < 1 for n in icfg.agents)
+            or not all(_count(n) for n in icfg.agents)
             or len(set(icfg.agents)) != len(icfg.agents)):
         bad("algo.imitation.agents", icfg.agents,
             "null or a list of distinct integers >= 1, e.g. [32,64]")
@@ -105,8 +105,7 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
                                        for n in icfg.agents or [cfg.env.num_agents]])
     if icfg.round_agents is not None and (
             not isinstance(icfg.round_agents, list | tuple) or not icfg.round_agents
-            or any(not isinstance(n, int) or isinstance(n, bool) or n < 1
-                   for n in icfg.round_agents)
+            or not all(_count(n) for n in icfg.round_agents)
             or len(set(icfg.round_agents)) != len(icfg.round_agents)):
         bad("algo.imitation.round_agents", icfg.round_agents,
             "null or a list of distinct integers >= 1, e.g. [64]")
@@ -239,7 +238,7 @@ def check_extra_sets(extra_sets, taken: list[tuple[str, int]]) -> None:
                               f"one of {families}")
         for name in ("agents", "episodes"):
             n = extra[name]
-            if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            if not _count(n):
                 raise ConfigError(f"{where}.{name}={n!r} is not valid; expected an integer "
                                   ">= 1")
         here = (extra["family"], extra["agents"])
@@ -247,6 +246,11 @@ def check_extra_sets(extra_sets, taken: list[tuple[str, int]]) -> None:
             raise ConfigError(f"{where}={extra!r} is not valid; expected a (family, agents) "
                               f"that no other demonstration set has (taken: {taken})")
         taken = [*taken, here]
+
+
+def _count(n) -> bool:
+    """Whether ``n`` is an integer >= 1 (not a bool): an agent count or a number of episodes."""
+    return isinstance(n, int) and not isinstance(n, bool) and n >= 1
 
 
 def _get(cfg, path: str):
