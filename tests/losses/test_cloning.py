@@ -96,6 +96,43 @@ def test_the_message_terms_and_the_gate_targets():
     assert any(p.grad.abs().sum() > 0 for p in parts.gate.parameters())
 
 
+def test_the_communication_cost_trains_the_gate_through_the_cross_entropy():
+    """``beta_c`` (Eq. 38 while cloning): ``loss_comm = beta_c * mean(g_hat)`` over active
+    agents, ``g_hat = G_phi(z_obs)``; its gradient adds ``beta_c`` times that of the mean to
+    the cross-entropy's, which reaches ``G_phi`` through the straight-through weight."""
+    policy = policy_of()
+    gate = policy.parts.gate
+    td = demonstrations()
+    active = td.get(keys.ACTIVE)
+
+    def gate_grads(beta_c):
+        loss_fn = cloning_loss(policy, ImitationConfig(beta_c=beta_c), kappa=0.05, beta_v=0.5)
+        policy.zero_grad()
+        out = loss_fn(td.clone())
+        CloningLoss.total(out).backward()
+        return out, [p.grad.clone() for p in gate.parameters()]
+
+    out, with_cost = gate_grads(0.3)
+    _, without = gate_grads(0.0)
+    with torch.no_grad():
+        z_obs = policy.parts.trunk(td.clone()).get(keys.Z_OBS)
+    g_hat = gate.prob(z_obs).squeeze(-1)  # (M, N): the gate reads z_obs alone (Eq. 21)
+    mean_active = g_hat[active].sum() / active.sum()  # 18 active of 24 agent-steps
+    torch.testing.assert_close(out["loss_comm"], 0.3 * mean_active.detach())
+    torch.testing.assert_close(out["gate_rate"], (g_hat > gate.threshold)[active].float().mean())
+    assert [k for k in out.keys() if k.startswith("loss_")] == ["loss_comm", "loss_bc",
+                                                               "loss_critic"]
+    # the cross-entropy alone moves G_phi (straight-through), and the cost adds exactly its
+    # own gradient: d(0.3 * mean g_hat) / d phi
+    assert any(g.abs().sum() > 0 for g in without)
+    expected = torch.autograd.grad(0.3 * mean_active, list(gate.parameters()))
+    for a, b, e in zip(with_cost, without, expected):
+        torch.testing.assert_close(a - b, e)
+    # no cost: no term, and the losses of before
+    assert "loss_comm" not in cloning_loss(policy, ImitationConfig(), kappa=0.05,
+                                           beta_v=0.5)(td.clone()).keys()
+
+
 def test_the_actor_runs_as_it_collects():
     """``deterministic_sampling_mode`` is RANDOM: a soft student gate weighs the message by
     ``g_hat`` (training), not by the hard ``g`` (execution, a stock LossModule's mode)."""
@@ -127,6 +164,10 @@ def test_refusals_name_the_value():
                     fusion=policy.parts.fusion, gate=policy.parts.gate)
     with pytest.raises(ValueError, match="needs head= and fusion="):
         CloningLoss(policy.actor, policy.critic, message_dropout=0.5)
+    for bad in ({"beta_c": -0.1}, {"beta_c": 0.1, "message_dropout": 0.5}):
+        with pytest.raises(ValueError, match=f"beta_c={bad['beta_c']!r}"):
+            CloningLoss(policy.actor, policy.critic, head=policy.parts.head,
+                        fusion=policy.parts.fusion, gate=policy.parts.gate, **bad)
     with pytest.raises(ValueError, match="gate_score='gain' needs gate="):
         CloningLoss(policy.actor, policy.critic, gate_score="gain", head=policy.parts.head,
                     fusion=policy.parts.fusion)

@@ -18,7 +18,7 @@ from test_imitation_resume import (
 )
 
 from ucmar import keys, run_files
-from ucmar.config import ConfigError, validate
+from ucmar.config import ConfigError, comm_preset, validate
 from ucmar.envs.experts import Situation, plan_expert
 from ucmar.losses import cloning
 from ucmar.strategies import build_policy, observation_shape
@@ -266,6 +266,20 @@ def test_aggregation_rounds_add_data_and_a_cut_run_resumes_to_the_same_numbers(
     loop.train(replace(broken, resume=True))
     assert csv_text(broken, run_files.IMITATION_CSV) == csv_text(full, run_files.IMITATION_CSV)
     assert_same_state(policy_state(broken), policy_state(full))
+
+
+@pytest.mark.parametrize("options, comm", [({"beta_c": -1.0}, "ucmar"),
+                                           ({"beta_c": 0.1}, "always"),
+                                           ({"beta_c": 0.1, "message_dropout": 0.5}, "ucmar"),
+                                           ({"beta_c": 0.1, "gate_score": "gain"}, "ucmar")])
+def test_a_communication_cost_without_a_gate_that_cloning_trains_is_refused(tmp_path, options,
+                                                                            comm):
+    cfg = tiny_config(tmp_path, comm=comm_preset(comm))
+    icfg = replace(cfg.algo.imitation, episodes=4, **options)
+    cfg = replace(cfg, algo=replace(cfg.algo, imitation=icfg))
+    with pytest.raises(ConfigError, match=f"algo.imitation.beta_c={options['beta_c']!r}"):
+        validate(cfg)
+    validate(replace(cfg, algo=replace(cfg.algo, imitation=replace(icfg, beta_c=0.0))))
 
 
 @pytest.mark.parametrize("field, value", [("agents", [8, 8]), ("agents", [0]),

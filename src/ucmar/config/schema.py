@@ -150,6 +150,11 @@ class ImitationConfig:
     gate_score: str | None = None
     gate_top: float = 0.5  # the share of informative agent-steps labelled "open"
     gate_margin: float | None = None  # instead of gate_top: label score > margin "open"
+    # the weight of Eq. 38's communication cost, mean(g_hat), during cloning (algo.beta_c is
+    # PPO's): with gate_score null and no message dropout the cloning loss trains the student
+    # gate through its straight-through weight, and this cost closes the gates whose message
+    # lowers the cross-entropy least (beyond the paper); 0: no cost
+    beta_c: float = 0.0
     # the agent counts of the demonstrations, `episodes` at each (ucmar.training.imitation);
     # null: env.num_agents alone (beyond the paper; MAPF-GPT mixes counts)
     agents: list[int] | None = None

@@ -92,6 +92,16 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
         bad("algo.imitation.message_dropout" if icfg.message_dropout else
             "algo.imitation.gate_score", icfg.message_dropout or icfg.gate_score,
             "0 / null with comm.messenger='none' (there is no message)")
+    if not isinstance(icfg.beta_c, int | float) or isinstance(icfg.beta_c, bool) \
+            or not icfg.beta_c >= 0:
+        bad("algo.imitation.beta_c", icfg.beta_c, "a number >= 0 (0: no communication cost)")
+    if episodes and icfg.beta_c > 0 and (cfg.comm.gate != "student" or icfg.message_dropout
+                                         or icfg.gate_score is not None):
+        bad("algo.imitation.beta_c", icfg.beta_c,
+            "0 unless comm.gate='student', algo.imitation.message_dropout=0 and "
+            "algo.imitation.gate_score=null (the cost acts on the gate that the cloning loss "
+            f"trains; here comm.gate={cfg.comm.gate!r}, message_dropout="
+            f"{icfg.message_dropout!r}, gate_score={icfg.gate_score!r})")
     if icfg.agents is not None and (
             not isinstance(icfg.agents, list | tuple) or not icfg.agents
             or not all(_count(n) for n in icfg.agents)

@@ -1,8 +1,8 @@
 """Behaviour cloning of an expert's actions as a TorchRL loss (``algo.imitation``; beyond the
 paper): the loss that :func:`ucmar.training.imitation.clone` minimises before PPO.
 
-``L = CE(pi(. | o), a*) + beta_v L_critic [+ beta_g L_gate]``, each term a mean over the
-active agent-steps of a minibatch of demonstrations (env steps ``(M, N)``):
+``L = CE(pi(. | o), a*) + beta_v L_critic [+ beta_g L_gate] [+ beta_c L_comm]``, each term a
+mean over the active agent-steps of a minibatch of demonstrations (env steps ``(M, N)``):
 
 - ``loss_bc``: the cross-entropy of the policy against the expert's action ``a*`` (over the
   agent-steps :data:`~ucmar.keys.CLONED` marks, where a minibatch holds it: label hygiene,
@@ -18,6 +18,13 @@ active agent-steps of a minibatch of demonstrations (env steps ``(M, N)``):
 - ``loss_gate`` (with ``gate_score``): ``beta_g`` times the student gate's class-balanced
   BCE (Eq. 31, :func:`~ucmar.losses.teacher.gate_loss`) against the imitation targets of
   :func:`~ucmar.losses.imitation_gate.imitation_gate_targets`.
+- ``loss_comm`` (with ``beta_c > 0``): ``beta_c`` times Eq. 38's ``mean(g_hat)``
+  (:func:`~ucmar.losses.teacher.communication_cost`, PPO's term), on the cross-entropy of
+  the policy as it acts: the message enters gated, ``Fuse(z_obs, w Msg)`` with the student
+  gate's straight-through weight ``w = g + g_hat - sg(g_hat)`` (Eq. 22), so the
+  cross-entropy's gradient reaches ``g_hat`` and the gate learns, with the expert's action,
+  where the message lowers the cross-entropy by more than the cost (beyond the paper: a
+  gate trained end to end under imitation, at the threshold it executes with).
 """
 
 from __future__ import annotations
@@ -42,7 +49,7 @@ from ucmar.losses.imitation_gate import (
 )
 from ucmar.losses.objective import UcmarLoss
 from ucmar.losses.quantile import quantile_critic_loss
-from ucmar.losses.teacher import gate_loss
+from ucmar.losses.teacher import communication_cost, gate_loss
 from ucmar.masking import active_mask, masked_mean
 
 
@@ -58,7 +65,8 @@ class CloningLoss(LossModule):
     ``cross_entropy_full`` / ``cross_entropy_obs`` (the cross-entropy of ``pi_full`` and
     ``pi_obs``), and with ``gate_score`` ``gate_error`` (the unweighted BCE),
     ``gate_target_rate`` and ``gate_rate`` (the share of hard gates open at the training
-    threshold).
+    threshold); with ``beta_c > 0`` ``loss_comm`` and ``gate_rate`` (of the hard gates the
+    actor used).
 
     The actor runs as it collects, not as it executes: :attr:`deterministic_sampling_mode`
     is ``RANDOM`` (TorchRL's collectors' type), so a gate with ``hard=None`` is in its
@@ -80,6 +88,9 @@ class CloningLoss(LossModule):
         kappa: quantile Huber threshold (Eq. 37).
         beta_v: the critic term's weight; ``beta_g``: the gate term's.
         message_dropout: the share of agent-steps cloned on ``pi_obs``.
+        beta_c: the weight of Eq. 38's ``mean(g_hat)`` (``loss_comm``); > 0 only on the
+            gated cross-entropy (``message_dropout=0``, ``gate_score=None``), where the
+            cross-entropy trains the gate.
         gate_score: None (the gate is not trained), or one of
             :data:`~ucmar.losses.imitation_gate.SCORES`; ``gate_top`` and ``gate_margin``:
             see :func:`~ucmar.losses.imitation_gate.imitation_gate_targets`.
@@ -105,6 +116,8 @@ class CloningLoss(LossModule):
         neighbour_mask: NestedKey = keys.NEIGHBOUR_MASK
         quantiles: NestedKey = keys.QUANTILES
         value_target: NestedKey = keys.VALUE_TARGET
+        gate_prob: NestedKey = keys.GATE_PROB
+        gate: NestedKey = keys.GATE
 
     default_keys = _AcceptedKeys
     deterministic_sampling_mode = ExplorationType.RANDOM
@@ -118,6 +131,7 @@ class CloningLoss(LossModule):
                  gate_score: str | None = ImitationConfig.gate_score,
                  gate_top: float = ImitationConfig.gate_top,
                  gate_margin: float | None = ImitationConfig.gate_margin,
+                 beta_c: float = ImitationConfig.beta_c,
                  head=None, fusion=None, gate=None) -> None:
         super().__init__()
         if gate_score is not None and gate_score not in SCORES:
@@ -127,6 +141,10 @@ class CloningLoss(LossModule):
             raise ValueError(f"message_dropout must lie in [0, 1], got "
                              f"message_dropout={message_dropout!r}")
         self.reads_message = gate_score is not None or message_dropout > 0
+        if not beta_c >= 0.0 or (beta_c > 0 and self.reads_message):
+            raise ValueError(f"beta_c must be 0, or > 0 with message_dropout=0 and "
+                             f"gate_score=None (the cross-entropy then trains the gate), got "
+                             f"beta_c={beta_c!r}")
         if self.reads_message and (head is None or fusion is None):
             raise ValueError("message_dropout > 0 or a gate_score needs head= and fusion=, "
                              "the actor's policy head and fusion")
@@ -136,7 +154,7 @@ class CloningLoss(LossModule):
         self.critic_network = critic_network
         self.kappa, self.beta_v, self.beta_g = kappa, beta_v, beta_g
         self.message_dropout, self.gate_score = message_dropout, gate_score
-        self.gate_top, self.gate_margin = gate_top, gate_margin
+        self.gate_top, self.gate_margin, self.beta_c = gate_top, gate_margin, beta_c
         self._message_path = (head, fusion, gate)  # a tuple: not registered as submodules
         self.in_keys = list(vars(self._AcceptedKeys()).values())
         self.out_keys = ["loss_bc", "accuracy"]
@@ -157,6 +175,11 @@ class CloningLoss(LossModule):
             logits = self._message_terms(tensordict, expert, active, losses, diagnostics)
         else:
             logits = tensordict.get(k.logits).float()
+            if self.beta_c > 0:
+                losses["loss_comm"] = self.beta_c * communication_cost(
+                    tensordict.get(k.gate_prob).squeeze(-1), active)
+                diagnostics["gate_rate"] = masked_mean(
+                    tensordict.get(k.gate).squeeze(-1).float(), active).detach()
         labelled = tensordict.get(k.cloned, active)  # label hygiene (ucmar.training.labels)
         losses["loss_bc"] = F.cross_entropy(logits[labelled], expert[labelled])
         if self.critic_network is not None:

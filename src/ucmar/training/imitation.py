@@ -158,7 +158,7 @@ EpochCallback = Callable[[CloningState], None]
 ROW_COLUMNS = {"loss_bc": "loss_bc", "accuracy": "accuracy", "critic_error": "loss_critic",
                "cross_entropy_full": "loss_bc_full", "cross_entropy_obs": "loss_bc_obs",
                "gate_error": "loss_gate", "gate_target_rate": "gate_target_rate",
-               "gate_rate": "gate_rate"}
+               "gate_rate": "gate_rate", "loss_comm": "loss_comm"}
 
 
 def clone(policy: Policy, demos: TensorDict | Sequence[TensorDict], cfg: ImitationConfig, *,
@@ -259,13 +259,14 @@ def cloning_loss(policy: Policy, cfg: ImitationConfig, *, kappa: float, beta_v: 
                  beta_g: float = 1.0) -> CloningLoss:
     """The :class:`~ucmar.losses.CloningLoss` of ``cfg`` on ``policy``: its critic with
     ``cfg.critic``, and its head, fusion and gate for message dropout and the gate's
-    imitation targets (``cfg.message_dropout``, ``cfg.gate_score``)."""
+    imitation targets (``cfg.message_dropout``, ``cfg.gate_score``); ``cfg.beta_c``, the
+    communication cost while cloning."""
     parts = policy.parts
     return CloningLoss(policy.actor, policy.critic if cfg.critic else None, kappa=kappa,
                        beta_v=beta_v, beta_g=beta_g, message_dropout=cfg.message_dropout,
                        gate_score=cfg.gate_score, gate_top=cfg.gate_top,
-                       gate_margin=cfg.gate_margin, head=parts.head, fusion=parts.fusion,
-                       gate=parts.gate)
+                       gate_margin=cfg.gate_margin, beta_c=cfg.beta_c, head=parts.head,
+                       fusion=parts.fusion, gate=parts.gate)
 
 
 def demonstration_key(cfg: ExperimentConfig) -> dict:
