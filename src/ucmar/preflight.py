@@ -50,7 +50,7 @@ def check_experiment(cfg) -> CheckedRun:
     cfg = validate(to_dataclass(cfg))
     check_backend(cfg.logger)
     check_env(cfg.env, train_seed=cfg.seed, eval_seed=cfg.eval.seed)
-    check_extra_set_envs(cfg)
+    check_demonstration_envs(cfg)
     check_policy(cfg)
     return CheckedRun(cfg, resume_state(cfg))  # the run folder, and the checkpoint resumed
 
@@ -87,15 +87,29 @@ def check_env(env: EnvConfig, *, train_seed: int, eval_seed: int | None = None,
         raise ConfigError(f"{name}: {text}") from exc
 
 
-def check_extra_set_envs(cfg: ExperimentConfig) -> None:
-    """:func:`check_env` of the env of each entry of ``algo.imitation.extra_sets`` (its
-    training split, where its demonstrations are planned), named by the entry, so that a
-    set whose maps cannot hold its agents is refused before the other sets are planned."""
-    from ucmar.training.imitation import in_family
+def check_demonstration_envs(cfg: ExperimentConfig) -> None:
+    """:func:`check_env` of the env of every demonstration set and aggregation round that
+    differs from ``env`` (its training split, where they are planned or played), named by
+    its entry: each count of ``algo.imitation.agents``, each entry of
+    ``algo.imitation.extra_sets`` and, with rounds, each count of
+    ``algo.imitation.round_agents``. So a set whose maps cannot hold its agents is refused
+    before any other set is planned."""
+    from ucmar.training.imitation import at_count, in_family
 
-    for i, extra in enumerate(cfg.algo.imitation.extra_sets):
-        env = in_family(cfg, extra["family"], extra["agents"], extra["episodes"]).env
-        check_env(env, train_seed=cfg.seed, name=f"algo.imitation.extra_sets[{i}]: env")
+    icfg = cfg.algo.imitation
+    if not icfg.episodes:
+        return
+    named = [(f"algo.imitation.agents[{j}]", at_count(cfg, n).env)
+             for j, n in enumerate(icfg.agents or [])]
+    named += [(f"algo.imitation.extra_sets[{i}]",
+               in_family(cfg, e["family"], e["agents"], e["episodes"]).env)
+              for i, e in enumerate(icfg.extra_sets)]
+    if icfg.rounds:
+        named += [(f"algo.imitation.round_agents[{j}]", at_count(cfg, n).env)
+                  for j, n in enumerate(icfg.round_agents or [])]
+    for name, env in named:
+        if env != cfg.env:
+            check_env(env, train_seed=cfg.seed, name=f"{name}: env")
 
 
 def finished_run_summary(run: CheckedRun) -> dict | None:

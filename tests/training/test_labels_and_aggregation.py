@@ -179,18 +179,28 @@ def test_bad_extra_sets_are_refused_by_name(tmp_path, extra, named):
         validate(replace(cfg, algo=replace(cfg.algo, imitation=icfg)))
 
 
-def test_an_extra_set_whose_env_cannot_be_built_is_refused_before_any_planning(tmp_path,
-                                                                             monkeypatch):
+@pytest.mark.parametrize("options, named", [
+    ({"extra_sets": [{"family": "mazes", "agents": 200, "episodes": 2}]},
+     "algo.imitation.extra_sets[0]: env:"),
+    ({"agents": [3, 200]}, "algo.imitation.agents[1]: env:"),
+    ({"rounds": 1, "round_agents": [200]}, "algo.imitation.round_agents[0]: env:"),
+])
+def test_a_demonstration_env_that_cannot_be_built_is_refused_before_any_planning(
+        tmp_path, monkeypatch, options, named):
     from ucmar import preflight
 
     def no_planning(*args, **kwargs):
         raise AssertionError("planned before the check")
     monkeypatch.setattr(imitation, "collect_demonstrations", no_planning)
-    cfg = tiny_config(tmp_path)  # 8x8 maps: 200 agents do not fit on a maze
-    icfg = replace(cfg.algo.imitation, episodes=2, extra_sets=[
-        {"family": "mazes", "agents": 200, "episodes": 2}])
-    with pytest.raises(ConfigError, match=r"algo\.imitation\.extra_sets\[0\]: env:"):
-        preflight.check_experiment(replace(cfg, algo=replace(cfg.algo, imitation=icfg)))
+    cfg = tiny_config(tmp_path)  # 8x8 maps: 200 agents do not fit
+    icfg = replace(cfg.algo.imitation, episodes=2, **options)
+    checked = replace(cfg, algo=replace(cfg.algo, imitation=icfg))
+    with pytest.raises(ConfigError, match=named.replace("[", r"\[").replace("]", r"\]")):
+        preflight.check_experiment(checked)
+    # rounds=0: the round counts are not played, so not built
+    if "round_agents" in options:
+        preflight.check_experiment(replace(checked, algo=replace(
+            checked.algo, imitation=replace(icfg, rounds=0))))
 
 
 def test_extra_sets_without_cloning_are_refused(tmp_path):
