@@ -2,6 +2,7 @@
 quantile critic term it shares with UcmarLoss, the gate's training mode, its keys and its
 refusals; and the teacher as a part of the loss, not of the policy."""
 
+import math
 from dataclasses import replace
 
 import pytest
@@ -133,6 +134,28 @@ def test_the_communication_cost_trains_the_gate_through_the_cross_entropy():
                                            beta_v=0.5)(td.clone()).keys()
 
 
+def test_the_focal_loss_weighs_each_label_by_what_the_clone_misses():
+    """``focal_gamma = g``: ``loss_bc = mean((1 - p)^g * -log p)``, ``p = pi(a*)``. With the
+    actor's logits replaced by hand-set ones: p = 1/2 and p = 4/5 give
+    ((1/2)^2 ln 2 + (1/5)^2 ln(5/4)) / 2 at g = 2."""
+    policy = policy_of()
+    td = demonstrations(m=1, n=2)
+    td.get("agents").set("active", torch.ones(1, 2, dtype=torch.bool))
+    td.get("agents").set("expert_action", torch.tensor([[0, 1]]))
+    hand = torch.log(torch.tensor([[[1.0, 1.0, 0.0, 0.0, 0.0],     # p(a*=0) = 1/2
+                                    [0.25, 4.0, 0.75, 0.0, 0.0]]]))  # p(a*=1) = 4/5
+    loss_fn = CloningLoss(policy.actor, None, focal_gamma=2.0)
+    loss_fn.actor_network.get_dist_params = lambda t: t.set(keys.LOGITS, hand)
+    out = loss_fn(td)
+    expected = (0.25 * math.log(2) + 0.04 * math.log(5 / 4)) / 2
+    assert math.isclose(float(out["loss_bc"]), expected, rel_tol=1e-5)
+    assert math.isclose(float(out["cross_entropy"]), (math.log(2) + math.log(5 / 4)) / 2,
+                        rel_tol=1e-5)
+    plain = CloningLoss(policy.actor, None)
+    plain.actor_network.get_dist_params = lambda t: t.set(keys.LOGITS, hand)
+    assert math.isclose(float(plain(td)["loss_bc"]), float(out["cross_entropy"]), rel_tol=1e-6)
+
+
 def test_the_actor_runs_as_it_collects():
     """``deterministic_sampling_mode`` is RANDOM: a soft student gate weighs the message by
     ``g_hat`` (training), not by the hard ``g`` (execution, a stock LossModule's mode)."""
@@ -164,6 +187,8 @@ def test_refusals_name_the_value():
                     fusion=policy.parts.fusion, gate=policy.parts.gate)
     with pytest.raises(ValueError, match="needs head= and fusion="):
         CloningLoss(policy.actor, policy.critic, message_dropout=0.5)
+    with pytest.raises(ValueError, match="focal_gamma=-1.0"):
+        CloningLoss(policy.actor, policy.critic, focal_gamma=-1.0)
     for bad in ({"beta_c": -0.1}, {"beta_c": 0.1, "message_dropout": 0.5}):
         with pytest.raises(ValueError, match=f"beta_c={bad['beta_c']!r}"):
             CloningLoss(policy.actor, policy.critic, head=policy.parts.head,

@@ -294,7 +294,8 @@ def test_a_communication_cost_without_a_gate_that_cloning_trains_is_refused(tmp_
 
 @pytest.mark.parametrize("field, value", [("agents", [8, 8]), ("agents", [0]),
                                           ("goal_wait_cap", 1.0), ("rounds", -1),
-                                          ("round_stride", 0), ("round_agents", [])])
+                                          ("round_stride", 0), ("round_agents", []),
+                                          ("focal_gamma", -1.0), ("focal_gamma", True)])
 def test_bad_imitation_data_options_are_refused_by_name(tmp_path, field, value):
     cfg = tiny_config(tmp_path)
     icfg = replace(cfg.algo.imitation, **{"episodes": 4, "rounds": 1, field: value})

@@ -155,6 +155,11 @@ class ImitationConfig:
     # gate through its straight-through weight, and this cost closes the gates whose message
     # lowers the cross-entropy least (beyond the paper); 0: no cost
     beta_c: float = 0.0
+    # the focal loss's gamma (Lin et al. 2017): the cross-entropy of each agent-step weighed
+    # by (1 - pi(a*))^gamma, so the rare labels the clone gets wrong (making way, waiting for
+    # another) weigh more than the many it already fits (beyond the paper); 0: plain
+    # cross-entropy
+    focal_gamma: float = 0.0
     # the agent counts of the demonstrations, `episodes` at each (ucmar.training.imitation);
     # null: env.num_agents alone (beyond the paper; MAPF-GPT mixes counts)
     agents: list[int] | None = None

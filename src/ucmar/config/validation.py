@@ -95,6 +95,10 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if not isinstance(icfg.beta_c, int | float) or isinstance(icfg.beta_c, bool) \
             or not icfg.beta_c >= 0:
         bad("algo.imitation.beta_c", icfg.beta_c, "a number >= 0 (0: no communication cost)")
+    if not isinstance(icfg.focal_gamma, int | float) or isinstance(icfg.focal_gamma, bool) \
+            or not icfg.focal_gamma >= 0:
+        bad("algo.imitation.focal_gamma", icfg.focal_gamma,
+            "a number >= 0 (0: the plain cross-entropy)")
     if episodes and icfg.beta_c > 0 and (cfg.comm.gate != "student" or icfg.message_dropout
                                          or icfg.gate_score is not None):
         bad("algo.imitation.beta_c", icfg.beta_c,

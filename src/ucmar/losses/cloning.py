@@ -6,7 +6,8 @@ mean over the active agent-steps of a minibatch of demonstrations (env steps ``(
 
 - ``loss_bc``: the cross-entropy of the policy against the expert's action ``a*`` (over the
   agent-steps :data:`~ucmar.keys.CLONED` marks, where a minibatch holds it: label hygiene,
-  :mod:`ucmar.training.labels`); with
+  :mod:`ucmar.training.labels`), each agent-step's term weighed by ``(1 - pi(a*))^gamma``
+  with ``focal_gamma = gamma > 0`` (the focal loss, Lin et al. 2017); with
   message dropout (``message_dropout = p``) taken on ``pi_obs = pi(z_obs)`` (Eq. 24) for a
   share ``p`` of the agent-steps and on ``pi_full = pi(Fuse(z_obs, Msg))`` (Eq. 25) for the
   others (:func:`~ucmar.losses.imitation_gate.dropout_logits`).
@@ -65,7 +66,8 @@ class CloningLoss(LossModule):
     ``cross_entropy_full`` / ``cross_entropy_obs`` (the cross-entropy of ``pi_full`` and
     ``pi_obs``), and with ``gate_score`` ``gate_error`` (the unweighted BCE),
     ``gate_target_rate`` and ``gate_rate`` (the share of hard gates open at the training
-    threshold); with ``beta_c > 0`` ``loss_comm`` and ``gate_rate`` (of the hard gates the
+    threshold); with ``focal_gamma > 0`` ``cross_entropy`` (the plain one, unweighed);
+    with ``beta_c > 0`` ``loss_comm`` and ``gate_rate`` (of the hard gates the
     actor used).
 
     The actor runs as it collects, not as it executes: :attr:`deterministic_sampling_mode`
@@ -88,6 +90,7 @@ class CloningLoss(LossModule):
         kappa: quantile Huber threshold (Eq. 37).
         beta_v: the critic term's weight; ``beta_g``: the gate term's.
         message_dropout: the share of agent-steps cloned on ``pi_obs``.
+        focal_gamma: ``gamma`` of the focal loss (0: the plain cross-entropy).
         beta_c: the weight of Eq. 38's ``mean(g_hat)`` (``loss_comm``); > 0 only on the
             gated cross-entropy (``message_dropout=0``, ``gate_score=None``), where the
             cross-entropy trains the gate.
@@ -132,6 +135,7 @@ class CloningLoss(LossModule):
                  gate_top: float = ImitationConfig.gate_top,
                  gate_margin: float | None = ImitationConfig.gate_margin,
                  beta_c: float = ImitationConfig.beta_c,
+                 focal_gamma: float = ImitationConfig.focal_gamma,
                  head=None, fusion=None, gate=None) -> None:
         super().__init__()
         if gate_score is not None and gate_score not in SCORES:
@@ -154,7 +158,10 @@ class CloningLoss(LossModule):
         self.critic_network = critic_network
         self.kappa, self.beta_v, self.beta_g = kappa, beta_v, beta_g
         self.message_dropout, self.gate_score = message_dropout, gate_score
+        if not focal_gamma >= 0.0:
+            raise ValueError(f"focal_gamma must be >= 0, got focal_gamma={focal_gamma!r}")
         self.gate_top, self.gate_margin, self.beta_c = gate_top, gate_margin, beta_c
+        self.focal_gamma = focal_gamma
         self._message_path = (head, fusion, gate)  # a tuple: not registered as submodules
         self.in_keys = list(vars(self._AcceptedKeys()).values())
         self.out_keys = ["loss_bc", "accuracy"]
@@ -181,7 +188,14 @@ class CloningLoss(LossModule):
                 diagnostics["gate_rate"] = masked_mean(
                     tensordict.get(k.gate).squeeze(-1).float(), active).detach()
         labelled = tensordict.get(k.cloned, active)  # label hygiene (ucmar.training.labels)
-        losses["loss_bc"] = F.cross_entropy(logits[labelled], expert[labelled])
+        if self.focal_gamma > 0:
+            cross_entropy = F.cross_entropy(logits[labelled], expert[labelled],
+                                            reduction="none")
+            weight = (1.0 - torch.exp(-cross_entropy)) ** self.focal_gamma  # (1 - pi(a*))^g
+            losses["loss_bc"] = (weight * cross_entropy).mean()
+            diagnostics["cross_entropy"] = cross_entropy.mean().detach()
+        else:
+            losses["loss_bc"] = F.cross_entropy(logits[labelled], expert[labelled])
         if self.critic_network is not None:
             critic_error = masked_mean(
                 quantile_critic_loss(self.critic_network, tensordict, kappa=self.kappa,

@@ -158,7 +158,8 @@ EpochCallback = Callable[[CloningState], None]
 ROW_COLUMNS = {"loss_bc": "loss_bc", "accuracy": "accuracy", "critic_error": "loss_critic",
                "cross_entropy_full": "loss_bc_full", "cross_entropy_obs": "loss_bc_obs",
                "gate_error": "loss_gate", "gate_target_rate": "gate_target_rate",
-               "gate_rate": "gate_rate", "loss_comm": "loss_comm"}
+               "gate_rate": "gate_rate", "loss_comm": "loss_comm",
+               "cross_entropy": "cross_entropy"}
 
 
 def clone(policy: Policy, demos: TensorDict | Sequence[TensorDict], cfg: ImitationConfig, *,
@@ -265,8 +266,9 @@ def cloning_loss(policy: Policy, cfg: ImitationConfig, *, kappa: float, beta_v: 
     return CloningLoss(policy.actor, policy.critic if cfg.critic else None, kappa=kappa,
                        beta_v=beta_v, beta_g=beta_g, message_dropout=cfg.message_dropout,
                        gate_score=cfg.gate_score, gate_top=cfg.gate_top,
-                       gate_margin=cfg.gate_margin, beta_c=cfg.beta_c, head=parts.head,
-                       fusion=parts.fusion, gate=parts.gate)
+                       gate_margin=cfg.gate_margin, beta_c=cfg.beta_c,
+                       focal_gamma=cfg.focal_gamma, head=parts.head, fusion=parts.fusion,
+                       gate=parts.gate)
 
 
 def demonstration_key(cfg: ExperimentConfig) -> dict:
