@@ -92,13 +92,10 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
         bad("algo.imitation.message_dropout" if icfg.message_dropout else
             "algo.imitation.gate_score", icfg.message_dropout or icfg.gate_score,
             "0 / null with comm.messenger='none' (there is no message)")
-    if not isinstance(icfg.beta_c, int | float) or isinstance(icfg.beta_c, bool) \
-            or not icfg.beta_c >= 0:
-        bad("algo.imitation.beta_c", icfg.beta_c, "a number >= 0 (0: no communication cost)")
-    if not isinstance(icfg.focal_gamma, int | float) or isinstance(icfg.focal_gamma, bool) \
-            or not icfg.focal_gamma >= 0:
-        bad("algo.imitation.focal_gamma", icfg.focal_gamma,
-            "a number >= 0 (0: the plain cross-entropy)")
+    for path in ("algo.imitation.beta_c", "algo.imitation.focal_gamma"):  # 0: off
+        value = _get(cfg, path)
+        if not isinstance(value, int | float) or isinstance(value, bool) or not value >= 0:
+            bad(path, value, "a number >= 0 (0: off)")
     if episodes and icfg.beta_c > 0 and (cfg.comm.gate != "student" or icfg.message_dropout
                                          or icfg.gate_score is not None):
         bad("algo.imitation.beta_c", icfg.beta_c,
