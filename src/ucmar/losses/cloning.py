@@ -194,7 +194,7 @@ class CloningLoss(LossModule):
             weight = (1.0 - torch.exp(-cross_entropy)) ** self.focal_gamma  # (1 - pi(a*))^g
             losses["loss_bc"] = (weight * cross_entropy).mean()
             diagnostics["cross_entropy"] = cross_entropy.mean().detach()
-        else:
+        else:  # the fused mean, so the plain loss's numbers stay those of before the option
             losses["loss_bc"] = F.cross_entropy(logits[labelled], expert[labelled])
         if self.critic_network is not None:
             critic_error = masked_mean(
