@@ -29,6 +29,20 @@ def test_explicit_bf16_with_native_support_does_not_warn(monkeypatch, recwarn):
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
 
 
+@pytest.mark.parametrize("native", [True, False])
+def test_auto_keeps_the_precision_a_resumed_checkpoint_computed_with(monkeypatch, native):
+    monkeypatch.setattr(compute, "native_bf16", lambda device="cpu": (native, "probe"))
+    choice = compute.resolve_precision("auto", resumed="fp32")
+    assert choice.value == "fp32" and "resumed" in choice.reason
+    if native:
+        assert compute.resolve_precision("auto", resumed="bf16").value == "bf16"
+    else:  # kept, but it is the emulated, slow bf16: said so
+        with pytest.warns(RuntimeWarning, match="15-90x slower than fp32"):
+            assert compute.resolve_precision("auto", resumed="bf16").value == "bf16"
+    # an explicit value is the one asked for, whatever the checkpoint computed with
+    assert compute.resolve_precision("fp32", resumed="bf16").value == "fp32"
+
+
 def test_native_bf16_reads_the_cpu_probes(monkeypatch):
     monkeypatch.setattr(compute.torch.cpu, "_is_amx_tile_supported", lambda: False, raising=False)
     monkeypatch.setattr(compute.torch.cpu, "_is_avx512_bf16_supported", lambda: True,

@@ -75,22 +75,28 @@ def native_bf16(device: str = "cpu") -> tuple[bool, str]:
     return False, f"the CPU has no AMX or AVX512-BF16 (torch capability {capability})"
 
 
-def resolve_precision(requested: str, device: str = "cpu") -> Choice:
+def resolve_precision(requested: str, device: str = "cpu", resumed: str | None = None) -> Choice:
     """``"fp32"`` or ``"bf16"`` for ``algo.precision=requested`` on ``device``.
 
-    ``auto``: bf16 where :func:`native_bf16`, else fp32. An explicit value is kept; an
-    explicit ``bf16`` on a CPU without native support warns (:data:`SLOW_BF16_WARNING`).
+    ``auto``: bf16 where :func:`native_bf16`, else fp32; but a resumed run (``resumed``: the
+    precision its checkpoint computed with) keeps that one, so that a run cut on one CPU and
+    resumed on another goes on computing as it began. An explicit value is kept; a ``bf16``
+    on a CPU without native support warns (:data:`SLOW_BF16_WARNING`).
     """
     if requested not in PRECISION_OPTIONS:
         raise ValueError(f"precision={requested!r} is not valid; expected one of "
                          f"{PRECISION_OPTIONS}")
     native, why = native_bf16(device)
-    if requested == "auto":
+    if requested == "auto" and resumed is None:
         return Choice("bf16" if native else "fp32", f"auto: {why}")
+    if requested == "auto":
+        requested, why = resumed, f"auto, as the resumed checkpoint computed; {why}"
+    else:
+        why = f"set; {why}"
     if requested == "bf16" and not native:
         warnings.warn(f"algo.precision=bf16: {why}; {SLOW_BF16_WARNING}", RuntimeWarning,
                       stacklevel=2)
-    return Choice(requested, f"set; {why}")
+    return Choice(requested, why)
 
 
 def _cpu_times() -> tuple[int, int] | None:

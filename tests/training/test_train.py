@@ -11,13 +11,14 @@ from helpers import ppo_loss
 from tensordict import TensorDict
 
 from ucmar import keys
+from ucmar.compute import resolve_precision
 from ucmar.config import ConfigError, comm_preset
 from ucmar.losses.objective import UcmarLoss
 from ucmar.pipeline import run_experiment
 from ucmar.strategies import STRATEGIES, build_policy
 from ucmar.training import loop
 from ucmar.training.advantages import compute_advantages, penalise_communication
-from ucmar.training.checkpoint import CheckpointError
+from ucmar.training.checkpoint import CheckpointError, resume_state
 
 TIMING = {"fps", "collect_s", "iteration_s"}
 STRATEGY_CONFIGS = {name: comm_preset(name) for name in STRATEGIES}  # conf/comm/*.yaml
@@ -140,6 +141,19 @@ def test_checkpoint_of_another_config_is_refused(tiny):
     other = replace(cfg, resume=True, comm=STRATEGY_CONFIGS["none"])
     with pytest.raises(CheckpointError, match="comm.name: checkpoint 'ucmar' != the resumed run 'none'"):
         loop.train(other)
+
+
+def test_a_run_records_its_precision_and_may_resume_with_another(tiny):
+    cfg = tiny()
+    loop.train(cfg)
+    saved = torch.load(Path(cfg.run_dir) / "checkpoint.pt", weights_only=False)
+    assert saved["precision"] == resolve_precision(cfg.algo.precision).value
+    other = "bf16" if saved["precision"] == "fp32" else "fp32"
+    # the precision is the machine's choice, not the experiment's: a resume may set it
+    resumed = replace(cfg, resume=True, algo=replace(cfg.algo, precision=other))
+    assert resume_state(resumed)["precision"] == saved["precision"]
+    with pytest.raises(CheckpointError, match="algo.lr: checkpoint"):  # the experiment's keys
+        resume_state(replace(resumed, algo=replace(resumed.algo, lr=cfg.algo.lr * 2)))
 
 
 def test_a_finished_run_is_not_overwritten(tiny):

@@ -1,10 +1,10 @@
 """Atomic checkpoints that a killed run resumes from exactly.
 
 A checkpoint holds the model, the optimiser, the iteration and frame counters, every RNG
-(torch, numpy, python), the env's instance schedule (each slot's episode counter) and the
-config that made it. Collection restarts from an env reset at every iteration
-(``reset_at_each_iter``), so nothing else carries across iterations and a resumed run
-repeats the uninterrupted one step for step.
+(torch, numpy, python), the env's instance schedule (each slot's episode counter), the
+config that made it and the precision it computed with. Collection restarts from an env
+reset at every iteration (``reset_at_each_iter``), so nothing else carries across
+iterations and a resumed run repeats the uninterrupted one step for step.
 
 Only finite states are saved or loaded: :func:`save_checkpoint` refuses a state with a
 NaN or infinite parameter or optimiser entry (:class:`~ucmar.errors.DivergedError`), and
@@ -31,6 +31,10 @@ FORMAT_VERSION = 1
 MODEL_SECTIONS = ("comm", "model")
 # ... and for a run to be resumed
 RESUME_SECTIONS = ("env", "comm", "model", "algo", "seed")
+# the keys of those that describe the machine, not the experiment: a resumed run may set them
+# otherwise (algo.precision: the checkpoint records the precision it computed with, which
+# `auto` keeps; ucmar.compute.resolve_precision)
+MACHINE_KEYS = ("algo.precision",)
 # the entries of a checkpoint that hold learned numbers
 STATE_ENTRIES = ("policy", "optimiser")
 
@@ -100,11 +104,14 @@ def load_checkpoint(path: str | Path) -> dict:
     return payload
 
 
-def check_compatible(saved: dict, current: dict, sections=MODEL_SECTIONS, what="this run"):
-    """Raise :class:`CheckpointError` listing the keys of ``sections`` that differ."""
+def check_compatible(saved: dict, current: dict, sections=MODEL_SECTIONS, what="this run",
+                     exempt=()):
+    """Raise :class:`CheckpointError` listing the keys of ``sections`` that differ, but for
+    the dotted keys in ``exempt``."""
     diffs = [f"{key}: checkpoint {a!r} != {what} {b!r}"
              for key, a, b in _diff({s: saved.get(s) for s in sections},
-                                    {s: current.get(s) for s in sections})]
+                                    {s: current.get(s) for s in sections})
+             if key not in exempt]
     if diffs:
         raise CheckpointError("the checkpoint was made with another config:\n  "
                               + "\n  ".join(diffs))
@@ -124,7 +131,8 @@ def resume_state(cfg) -> dict | None:
     if not (cfg.resume and path.is_file()):
         return None
     state = load_checkpoint(path)
-    check_compatible(state["config"], as_dict(cfg), RESUME_SECTIONS, "the resumed run")
+    check_compatible(state["config"], as_dict(cfg), RESUME_SECTIONS, "the resumed run",
+                     exempt=MACHINE_KEYS)
     return state
 
 

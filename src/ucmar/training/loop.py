@@ -86,7 +86,8 @@ def train_checked(cfg: ExperimentConfig, *, resumed: dict | None) -> tuple[Polic
     algo = cfg.algo
     say = print if cfg.logger.progress else None
     apply_threads(cfg.num_threads, say=say)
-    precision = resolve_precision(algo.precision, cfg.device)
+    precision = resolve_precision(algo.precision, cfg.device,
+                                  resumed=None if resumed is None else resumed.get("precision"))
     if say is not None:
         say(precision.line("precision"))
     random.seed(cfg.seed), np.random.seed(cfg.seed), torch.manual_seed(cfg.seed)
@@ -130,7 +131,7 @@ def train_checked(cfg: ExperimentConfig, *, resumed: dict | None) -> tuple[Polic
                         optimiser=optimiser.state_dict(), iteration=iterations_done,
                         frames=frames, config=as_dict(cfg), imitation=cloned.as_dict(),
                         env_schedule=base_env.core.schedule(), env=base_env.describe(),
-                        **reference)
+                        precision=precision.value, **reference)
 
     logger = RunLogger(cfg.logger, run_dir, as_dict(cfg), start_iteration=start,
                        total_frames=iterations * frames_per_batch,
