@@ -154,6 +154,35 @@ def test_linear_cloning_schedule_sets_each_minibatch_rate(monkeypatch):
         assert rates == pytest.approx([2e-3 * f for f in expected], rel=1e-12)
 
 
+def test_the_communication_cost_waits_for_beta_c_start():
+    """``beta_c_start=1``: the first epoch clones exactly as without the cost (the gate's
+    parameters after it equal a twin run's with ``beta_c=0``, ``loss_comm`` is 0); in the
+    second, ``loss_comm`` is ``beta_c`` times the mean soft gate, in (0, beta_c), and the
+    gate's parameters leave the twin's."""
+    demos, _ = collect_demonstrations(replace(one_agent_env(), num_agents=3), 2, seed=2,
+                                      gamma=0.99, num_envs=2)
+    demos = demos[:8]
+
+    def cloned(**options):
+        torch.manual_seed(0)
+        policy = build_policy(comm_preset("ucmar"), ModelConfig(hidden=16, conv_channels=4),
+                              11, 3)
+        gates = []  # the gate's parameters after each epoch
+        icfg = ImitationConfig(episodes=2, epochs=2, minibatch=4, **options)
+        rows = clone(policy, demos, icfg, kappa=0.05, beta_v=0.5, max_grad_norm=0.5,
+                     on_epoch=lambda _: gates.append(
+                         [p.detach().clone() for p in policy.parts.gate.parameters()]))
+        return rows, gates
+
+    def same(a, b):
+        return all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+
+    warm, warm_gates = cloned(beta_c=0.5, beta_c_start=1)
+    _, plain_gates = cloned()
+    assert warm[0]["loss_comm"] == 0.0 and same(warm_gates[0], plain_gates[0])
+    assert 0.0 < warm[1]["loss_comm"] < 0.5 and not same(warm_gates[1], plain_gates[1])
+
+
 def test_unknown_cloning_schedule_is_refused_by_name(tiny):
     cfg = tiny()
     cfg = replace(cfg, algo=replace(cfg.algo, imitation=ImitationConfig(lr_schedule="cosine")))

@@ -292,6 +292,20 @@ def test_a_communication_cost_without_a_gate_that_cloning_trains_is_refused(tmp_
     validate(replace(cfg, algo=replace(cfg.algo, imitation=replace(icfg, beta_c=0.0))))
 
 
+@pytest.mark.parametrize("options", [{"beta_c_start": -1}, {"beta_c_start": True},
+                                     {"beta_c_start": 1.5}, {"beta_c_start": 2},
+                                     {"beta_c_start": 2, "epochs": 8},
+                                     {"beta_c_start": 8, "beta_c": 0.1, "epochs": 8}])
+def test_a_bad_start_of_the_communication_cost_is_refused_by_name(tmp_path, options):
+    cfg = tiny_config(tmp_path)
+    icfg = replace(cfg.algo.imitation, episodes=4, **options)
+    with pytest.raises(ConfigError, match=f"algo.imitation.beta_c_start={options['beta_c_start']!r}"):
+        validate(replace(cfg, algo=replace(cfg.algo, imitation=icfg)))
+    # an epoch of the cloning, with a cost: accepted, the rounds' epochs included
+    ok = replace(icfg, beta_c=0.1, beta_c_start=8, epochs=8, rounds=1, round_epochs=2)
+    validate(replace(cfg, algo=replace(cfg.algo, imitation=ok)))
+
+
 @pytest.mark.parametrize("field, value", [("agents", [8, 8]), ("agents", [0]),
                                           ("goal_wait_cap", 1.0), ("rounds", -1),
                                           ("round_stride", 0), ("round_agents", []),

@@ -155,6 +155,11 @@ class ImitationConfig:
     # gate through its straight-through weight, and this cost closes the gates whose message
     # lowers the cross-entropy least (beyond the paper); 0: no cost
     beta_c: float = 0.0
+    # the cloning epoch (0-based) from which beta_c applies; before it the cost weighs 0, so
+    # the policy learns to use its messages, each gate as the cross-entropy sets it, before
+    # the cost closes any (a warm-up; beyond the paper). Epochs count over the whole cloning,
+    # the rounds' included; 0: from the first epoch
+    beta_c_start: int = 0
     # the focal loss's gamma (Lin et al. 2017): the cross-entropy of each agent-step weighed
     # by (1 - pi(a*))^gamma, so the rare labels the clone gets wrong (making way, waiting for
     # another) weigh more than the many it already fits (beyond the paper); 0: plain

@@ -93,7 +93,9 @@ class CloningLoss(LossModule):
         focal_gamma: ``gamma`` of the focal loss (0: the plain cross-entropy).
         beta_c: the weight of Eq. 38's ``mean(g_hat)`` (``loss_comm``); > 0 only on the
             gated cross-entropy (``message_dropout=0``, ``gate_score=None``), where the
-            cross-entropy trains the gate.
+            cross-entropy trains the gate. A loss built with ``beta_c > 0`` keeps its
+            ``loss_comm`` term and may have :attr:`beta_c` changed between minibatches (0
+            included: the warm-up of ``algo.imitation.beta_c_start``).
         gate_score: None (the gate is not trained), or one of
             :data:`~ucmar.losses.imitation_gate.SCORES`; ``gate_top`` and ``gate_margin``:
             see :func:`~ucmar.losses.imitation_gate.imitation_gate_targets`.
@@ -161,6 +163,7 @@ class CloningLoss(LossModule):
         if not focal_gamma >= 0.0:
             raise ValueError(f"focal_gamma must be >= 0, got focal_gamma={focal_gamma!r}")
         self.gate_top, self.gate_margin, self.beta_c = gate_top, gate_margin, beta_c
+        self.costs_gate = beta_c > 0  # loss_comm is a term; its weight may change later
         self.focal_gamma = focal_gamma
         self._message_path = (head, fusion, gate)  # a tuple: not registered as submodules
         self.in_keys = list(vars(self._AcceptedKeys()).values())
@@ -182,7 +185,7 @@ class CloningLoss(LossModule):
             logits = self._message_terms(tensordict, expert, active, losses, diagnostics)
         else:
             logits = tensordict.get(k.logits).float()
-            if self.beta_c > 0:
+            if self.costs_gate:
                 losses["loss_comm"] = self.beta_c * communication_cost(
                     tensordict.get(k.gate_prob).squeeze(-1), active)
                 diagnostics["gate_rate"] = masked_mean(

@@ -219,6 +219,8 @@ def clone(policy: Policy, demos: TensorDict | Sequence[TensorDict], cfg: Imitati
             sums = {"loss_bc": 0.0, "accuracy": 0.0, "loss_critic": 0.0}
             batches = _minibatches(sets, cfg.minibatch)
             steps = (schedule_epochs or cfg.epochs) * len(batches)  # the schedule's span
+            if loss_fn.costs_gate:  # the cost's warm-up (cfg.beta_c_start)
+                loss_fn.beta_c = cfg.beta_c if epoch >= cfg.beta_c_start else 0.0
             for b, (which, index) in enumerate(batches):
                 for group in optimiser.param_groups:
                     group["lr"] = cfg.lr * schedule_factor(cfg.lr_schedule,
