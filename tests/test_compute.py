@@ -37,7 +37,7 @@ def test_auto_keeps_the_precision_a_resumed_checkpoint_computed_with(monkeypatch
     if native:
         assert compute.resolve_precision("auto", resumed="bf16").value == "bf16"
     else:  # kept, but it is the emulated, slow bf16: said so
-        with pytest.warns(RuntimeWarning, match="15-90x slower than fp32"):
+        with pytest.warns(RuntimeWarning, match="15-90x slower than fp32.*precision=fp32 resumes"):
             assert compute.resolve_precision("auto", resumed="bf16").value == "bf16"
     # an explicit value is the one asked for, whatever the checkpoint computed with
     assert compute.resolve_precision("fp32", resumed="bf16").value == "fp32"

@@ -89,14 +89,16 @@ def resolve_precision(requested: str, device: str = "cpu", resumed: str | None =
     native, why = native_bf16(device)
     if requested == "auto" and resumed is None:
         return Choice("bf16" if native else "fp32", f"auto: {why}")
-    if requested == "auto":
-        requested, why = resumed, f"auto, as the resumed checkpoint computed; {why}"
-    else:
-        why = f"set; {why}"
+    if requested == "auto":  # resumed
+        if resumed == "bf16" and not native:
+            warnings.warn(f"algo.precision=auto resumes a run that computed in bf16, but {why}: "
+                          "emulated bf16 is 15-90x slower than fp32 (docs/performance.md); "
+                          "algo.precision=fp32 resumes it in fp32", RuntimeWarning, stacklevel=2)
+        return Choice(resumed, f"auto, as the resumed checkpoint computed; {why}")
     if requested == "bf16" and not native:
         warnings.warn(f"algo.precision=bf16: {why}; {SLOW_BF16_WARNING}", RuntimeWarning,
                       stacklevel=2)
-    return Choice(requested, why)
+    return Choice(requested, f"set; {why}")
 
 
 def _cpu_times() -> tuple[int, int] | None:
