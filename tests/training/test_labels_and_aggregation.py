@@ -306,6 +306,13 @@ def test_a_bad_start_of_the_communication_cost_is_refused_by_name(tmp_path, opti
     validate(replace(cfg, algo=replace(cfg.algo, imitation=ok)))
 
 
+def test_a_bad_rounds_value_is_named_before_the_cost_start_counts_its_epochs(tmp_path):
+    cfg = tiny_config(tmp_path)
+    icfg = replace(cfg.algo.imitation, episodes=4, beta_c=0.1, beta_c_start=1, rounds="two")
+    with pytest.raises(ConfigError, match="algo.imitation.rounds='two'"):
+        validate(replace(cfg, algo=replace(cfg.algo, imitation=icfg)))
+
+
 @pytest.mark.parametrize("field, value", [("agents", [8, 8]), ("agents", [0]),
                                           ("goal_wait_cap", 1.0), ("rounds", -1),
                                           ("round_stride", 0), ("round_agents", []),

@@ -96,14 +96,6 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
         value = _get(cfg, path)
         if not isinstance(value, int | float) or isinstance(value, bool) or not value >= 0:
             bad(path, value, "a number >= 0 (0: off)")
-    start = icfg.beta_c_start
-    if not isinstance(start, int) or isinstance(start, bool) or start < 0:
-        bad("algo.imitation.beta_c_start", start, "an integer >= 0 (0: from the first epoch)")
-    cloning_epochs = icfg.epochs + icfg.rounds * icfg.round_epochs  # the rounds' included
-    if start and not (icfg.beta_c > 0 and start < cloning_epochs):
-        bad("algo.imitation.beta_c_start", start,
-            f"0, or an epoch below the cloning's {cloning_epochs} with algo.imitation.beta_c "
-            f"> 0 (here beta_c={icfg.beta_c!r}): else the cost never applies")
     if episodes and icfg.beta_c > 0 and (cfg.comm.gate != "student" or icfg.message_dropout
                                          or icfg.gate_score is not None):
         bad("algo.imitation.beta_c", icfg.beta_c,
@@ -142,6 +134,14 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
         if not episodes:
             bad("algo.imitation.rounds", rounds, "0 without demonstrations "
                 "(algo.imitation.episodes=0: nothing is cloned to aggregate on)")
+    start = icfg.beta_c_start  # after the rounds' checks: the epochs it counts include theirs
+    if not isinstance(start, int) or isinstance(start, bool) or start < 0:
+        bad("algo.imitation.beta_c_start", start, "an integer >= 0 (0: from the first epoch)")
+    cloning_epochs = icfg.epochs + (rounds * icfg.round_epochs if rounds else 0)
+    if start and not (icfg.beta_c > 0 and start < cloning_epochs):
+        bad("algo.imitation.beta_c_start", start,
+            f"0, or an epoch below the cloning's {cloning_epochs} with algo.imitation.beta_c "
+            f"> 0 (here beta_c={icfg.beta_c!r}): else the cost never applies")
     if episodes and recurrent_cell(cfg.comm, cfg.model) is not None:
         bad("algo.imitation.episodes", episodes,
             "0 with a recurrent core (behaviour cloning trains feed-forward policies only)")
