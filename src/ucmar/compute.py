@@ -27,9 +27,9 @@ import torch
 
 from ucmar.config import PRECISION_OPTIONS
 
-SLOW_BF16_WARNING = ("bf16 autocast on a CPU without AMX or AVX512-BF16 is emulated: measured "
-                     "15-90x slower than fp32 on an AMD EPYC with AVX2 (docs/performance.md); "
-                     "algo.precision=auto picks fp32 here")
+SLOW_BF16 = ("bf16 autocast on a CPU without AMX or AVX512-BF16 is emulated: measured "
+             "15-90x slower than fp32 on an AMD EPYC with AVX2 (docs/performance.md)")
+SLOW_BF16_WARNING = f"{SLOW_BF16}; algo.precision=auto picks fp32 here"
 
 
 @dataclass(frozen=True)
@@ -87,13 +87,13 @@ def resolve_precision(requested: str, device: str = "cpu", resumed: str | None =
         raise ValueError(f"precision={requested!r} is not valid; expected one of "
                          f"{PRECISION_OPTIONS}")
     native, why = native_bf16(device)
-    if requested == "auto" and resumed is None:
-        return Choice("bf16" if native else "fp32", f"auto: {why}")
-    if requested == "auto":  # resumed
+    if requested == "auto":
+        if resumed is None:
+            return Choice("bf16" if native else "fp32", f"auto: {why}")
         if resumed == "bf16" and not native:
-            warnings.warn(f"algo.precision=auto resumes a run that computed in bf16, but {why}: "
-                          "emulated bf16 is 15-90x slower than fp32 (docs/performance.md); "
-                          "algo.precision=fp32 resumes it in fp32", RuntimeWarning, stacklevel=2)
+            warnings.warn(f"algo.precision=auto resumes a run that computed in bf16, but {why}; "
+                          f"{SLOW_BF16}; algo.precision=fp32 resumes it in fp32",
+                          RuntimeWarning, stacklevel=2)
         return Choice(resumed, f"auto, as the resumed checkpoint computed; {why}")
     if requested == "bf16" and not native:
         warnings.warn(f"algo.precision=bf16: {why}; {SLOW_BF16_WARNING}", RuntimeWarning,
