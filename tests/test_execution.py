@@ -152,6 +152,25 @@ def test_the_bernoulli_rate_is_p_on_many_agent_steps(p):
     assert (gate[~active] == 0).all()
 
 
+def test_the_near_gate_opens_where_another_active_agent_is_within_d_cells():
+    """Hand-placed agents, Chebyshev distances worked out by hand: (0, 0) and (2, 1) are 2
+    apart, (2, 1) and (5, 5) 4 apart, (5, 5) and (9, 9) 4 apart, the inactive (5, 6) beside
+    (5, 5) does not count, and an inactive agent's own gate stays shut."""
+    from ucmar.execution import _OverrideHook
+    from tensordict import TensorDict
+
+    position = torch.tensor([[[0, 0], [2, 1], [5, 5], [9, 9], [5, 6]]])
+    active = torch.tensor([[True, True, True, True, False]])
+    expected = {1: [0, 0, 0, 0, 0], 2: [1, 1, 0, 0, 0], 4: [1, 1, 1, 1, 0]}
+    for d, want in expected.items():
+        td = TensorDict({keys.POSITION: position, keys.ACTIVE: active,
+                         keys.GATE: torch.full((1, 5, 1), 0.5)}, batch_size=[1])
+        out = _OverrideHook(GateOverride.near(d))(None, (td,), td)
+        assert out.get(keys.GATE).squeeze(-1).tolist() == [want], d
+        assert out.get(keys.GATE_WEIGHT).squeeze(-1).tolist() == [want], d
+    assert GateOverride.near(3).label == "near(d=3)"
+
+
 def test_the_bernoulli_draws_repeat_with_their_seed_and_change_with_it():
     policy = wide_policy("none")
     a, b, c = (rollout(Execution.of(policy, gate_override=GateOverride.bernoulli(0.5, seed=s)))
@@ -179,9 +198,14 @@ def test_every_setting_comes_back_after_running():
 
 
 def test_bad_overrides_and_options_are_refused_by_name():
-    with pytest.raises(ValueError, match=r"'coin'.*\['own', 'bernoulli', 'open'\]"):
+    with pytest.raises(ValueError, match=r"'coin'.*\['own', 'bernoulli', 'open', 'near'\]"):
         GateOverride("coin")
-    assert GATE_OVERRIDES == ("own", "bernoulli", "open")
+    assert GATE_OVERRIDES == ("own", "bernoulli", "open", "near")
+    for bad in (0, 1.5, True, None):
+        with pytest.raises(ValueError, match=rf"distance={bad!r} is not valid"):
+            GateOverride("near", distance=bad)
+    with pytest.raises(ValueError, match=r"'open' takes no distance"):
+        GateOverride("open", distance=2)
     with pytest.raises(ValueError, match=r"p=1.5"):
         GateOverride.bernoulli(1.5)
     with pytest.raises(ValueError, match=r"p=None"):

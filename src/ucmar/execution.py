@@ -28,6 +28,12 @@ Gate override (:class:`GateOverride`): what the fused gate is, everything else u
   from a ``torch.Generator`` of its own seeded with ``seed`` at each :meth:`running`, so the
   env's and the actions' random streams are exactly those of ``own``.
 - ``open``: ``g = 1`` for every active agent.
+- ``near`` at distance ``d``: ``g = 1`` where another active agent stands within ``d``
+  cells (Chebyshev, the shape of the agent's square view; ``d`` at most the view's radius
+  keeps the rule one the agent could compute from its own observation), else 0. A
+  hand-written proximity rule, not a learned gate: the gate control tests it against a
+  coin at its own rate, which says whether *where* agents meet is what decides when a
+  message matters (beyond the paper).
 
 The override runs after the policy's own gate (a forward hook on the gate module), so that
 gate still computes and draws what it draws under ``own`` (a sampled gate consumes the
@@ -37,6 +43,7 @@ The messenger and the fusion, which run after the gate, read the replaced values
 IC3Net the gate is the agent's decision to send (its aggregator masks senders with it), for
 the student gate the decision to fuse. ``bernoulli`` with ``p = 1`` is ``open`` exactly and
 with ``p = 0`` closes every gate (``Fuse(z, 0) = z``: no message reaches any agent).
+``gate_prob`` becomes ``p`` (1 for ``open``; the rule's own 0 or 1 for ``near``).
 """
 
 from __future__ import annotations
@@ -54,8 +61,9 @@ from ucmar.envs.factory import with_policy_transforms
 from ucmar.masking import active_mask
 from ucmar.modules.gates import hard_gates
 from ucmar.modules.heads import sampling_temperature
+from ucmar.modules.neighbours import pairwise_distance
 
-GATE_OVERRIDES = ("own", "bernoulli", "open")
+GATE_OVERRIDES = ("own", "bernoulli", "open", "near")
 
 
 def action_exploration(greedy: bool) -> ExplorationType:
@@ -68,11 +76,13 @@ def action_exploration(greedy: bool) -> ExplorationType:
 class GateOverride:
     """The executed gate: ``mode`` one of :data:`GATE_OVERRIDES` (see the module
     docstring); ``p`` the Bernoulli rate (``bernoulli`` only, in [0, 1]); ``seed`` the seed
-    of the Bernoulli draws' own generator."""
+    of the Bernoulli draws' own generator; ``distance`` the cells of ``near`` (an integer
+    >= 1, ``near`` only)."""
 
     mode: str = "own"
     p: float | None = None
     seed: int = 0
+    distance: int | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in GATE_OVERRIDES:
@@ -87,19 +97,42 @@ class GateOverride:
         elif self.p is not None:
             raise ValueError(f"gate override {self.mode!r} takes no rate, got p={self.p!r} "
                              "(only 'bernoulli' has one)")
+        d = self.distance
+        if self.mode == "near":
+            if isinstance(d, bool) or not isinstance(d, int) or d < 1:
+                raise ValueError(f"the near gate's distance={d!r} is not valid; expected an "
+                                 "integer >= 1 (cells)")
+        elif d is not None:
+            raise ValueError(f"gate override {self.mode!r} takes no distance, got "
+                             f"distance={d!r} (only 'near' has one)")
 
     @classmethod
     def bernoulli(cls, p: float, seed: int = 0) -> GateOverride:
         return cls("bernoulli", p, seed)
 
+    @classmethod
+    def near(cls, distance: int) -> GateOverride:
+        return cls("near", distance=distance)
+
     @property
     def label(self) -> str:
-        """``own``, ``bernoulli(p=0.312)`` or ``open``."""
-        return f"bernoulli(p={self.p:.3g})" if self.mode == "bernoulli" else self.mode
+        """``own``, ``bernoulli(p=0.312)``, ``open`` or ``near(d=2)``."""
+        if self.mode == "bernoulli":
+            return f"bernoulli(p={self.p:.3g})"
+        return f"near(d={self.distance})" if self.mode == "near" else self.mode
 
 
 OWN_GATE = GateOverride()
 OPEN_GATE = GateOverride("open")
+
+
+def _someone_near(position: torch.Tensor, active: torch.Tensor, distance: int) -> torch.Tensor:
+    """``(*B, N)`` bool: another active agent within Chebyshev ``distance`` of each agent
+    (positions ``(*B, N, 2)``, ``active`` ``(*B, N)``)."""
+    near = pairwise_distance(position, "chebyshev") <= distance  # (*B, N, N)
+    near &= active.unsqueeze(-2)  # the other agent is active
+    near &= ~torch.eye(near.shape[-1], dtype=torch.bool, device=near.device)
+    return near.any(-1)
 
 
 class _OverrideHook:
@@ -118,13 +151,18 @@ class _OverrideHook:
 
     def __call__(self, module, args, output: TensorDictBase) -> TensorDictBase:
         own = output.get(keys.GATE)  # (*B, N, 1)
-        p = 1.0 if self.override.mode == "open" else self.override.p
-        prob = torch.full_like(own, p)
-        if self.override.mode == "open":
-            gate = prob
+        mode = self.override.mode
+        active = active_mask(output, keys.ACTIVE, own.shape[:-1])
+        if mode == "near":
+            prob = _someone_near(output.get(keys.POSITION), active,
+                                 self.override.distance).unsqueeze(-1).to(own.dtype)
         else:
+            prob = torch.full_like(own, 1.0 if mode == "open" else self.override.p)
+        if mode == "bernoulli":
             gate = torch.bernoulli(prob, generator=self._generator(own.device))
-        active = active_mask(output, keys.ACTIVE, own.shape[:-1]).unsqueeze(-1).to(own.dtype)
+        else:
+            gate = prob
+        active = active.unsqueeze(-1).to(own.dtype)
         output.set(keys.GATE_PROB, prob)
         output.set(keys.GATE, gate * active)
         output.set(keys.GATE_WEIGHT, gate * active)

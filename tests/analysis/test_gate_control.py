@@ -135,6 +135,8 @@ def test_a_benchmark_file_scores_isr_and_csr_per_instance(checkpoints, tmp_path)
     ("benchmark_maps=2", "need benchmark="),
     ("temperature=0", "temperature=0.0 is not valid"),
     ("tau_exec=0.7", "tau_exec=0.7 needs a checkpoint whose gate is the student gate"),
+    ("near=0", r"near=0 is not valid; expected an integer in \[1, 5\]"),
+    ("near=6", r"near=6 is not valid; expected an integer in \[1, 5\]"),
 ])
 def test_bad_input_is_refused_by_name_before_any_work(checkpoints, tmp_path, argument,
                                                      message):
@@ -166,6 +168,26 @@ def test_tau_exec_moves_the_student_gate_to_another_operating_point(checkpoints,
     assert rates[0] >= rates[1] >= rates[2] == 0.0 and rates[0] > 0.0
     with pytest.raises(ConfigError, match=r"tau_exec=1.5 is not valid"):
         G.main([f"checkpoint={checkpoints['ucmar']}", "tau_exec=1.5", f"out={tmp_path / 'x'}"])
+
+
+def test_near_tests_the_proximity_rule_in_place_of_the_own_gate(checkpoints, tmp_path):
+    """With ``near=D`` mode ``own`` is the rule, named so in every output; a wider
+    distance opens on at least as many agent-steps of the same episodes, and the coin
+    takes the rule's measured rate. Refused beside ``tau_exec`` (it replaces that gate)."""
+    rates = {}
+    for d in (1, 5):
+        s = G.main([f"checkpoint={checkpoints['ucmar']}", f"near={d}", "episodes=4",
+                    "num_envs=2", "actions=sampled", f"out={tmp_path / str(d)}"])
+        summary = s["summary"]["sampled"]
+        rates[d] = summary["rate"]
+        assert summary["modes"]["own"]["gate"] == f"near(d={d})" == s["tested_gate"]
+        assert summary["modes"]["random"]["gate"] == f"bernoulli(p={rates[d]:.3g})"
+        assert f"the proximity rule near(d={d})" in (tmp_path / str(d) / G.TABLE_MD).read_text()
+    assert 0.0 < rates[1] < rates[5]  # 4 agents on a 9x9 map: someone is often 2-5 cells off
+    with pytest.raises(ConfigError, match="near=2 and tau_exec=0.5 do not go together"):
+        G.main([f"checkpoint={checkpoints['ucmar']}", "near=2", "tau_exec=0.5",
+                f"out={tmp_path / 'never'}"])
+    assert not (tmp_path / "never").exists()
 
 
 def write_benchmark_episodes(folder, cells, num_agents):

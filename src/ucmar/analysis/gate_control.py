@@ -3,7 +3,7 @@
     python -m ucmar.analysis.gate_control checkpoint=runs/RUN/checkpoint.pt
         [episodes=32] [num_envs=8] [seed=<the checkpoint's eval.seed>]
         [actions=sampled,greedy] [modes=own,random,open] [temperature=1.0] [tau_exec=0.7]
-        [num_agents=N] [env.KEY=VALUE ...] [out=<run_dir>/gate_control/<env>]
+        [num_agents=N] [env.KEY=VALUE ...] [near=D] [out=<run_dir>/gate_control/<env>]
         [num_threads=1]
     python -m ucmar.analysis.gate_control checkpoint=... benchmark=EXPERIMENT.yaml
         [benchmark_agents=8,32] [benchmark_maps=16] [benchmark_pad=false] [...]
@@ -18,6 +18,12 @@ One checkpoint runs on the same episodes with the same seeds three ways
   come from a generator of their own seeded with ``seed``, so the env's instances and the
   actions' random stream are those of ``own``;
 - ``open``: every gate of an active agent open.
+
+With ``near=D`` the gate tested in place of ``own`` is a proximity rule
+(``GateOverride.near``): open where another agent stands within ``D`` cells (Chebyshev,
+``D`` at most the view's radius, so the agent could compute it from its own view), and
+``random`` takes that rule's rate. It asks whether *where* agents meet is what decides
+when a message matters, a rule a learned gate would have to beat (beyond the paper).
 
 A selective gate spends its messages where they help: ``own`` beats ``random`` at the same
 rate (own-minus-random > 0 on SR), and gives up little against ``open``. Without a
@@ -147,6 +153,12 @@ class ControlRun:
     benchmark: object = None  # a BenchmarkSpec
     benchmark_pad: bool = False
     iteration: int | None = None
+    near: int | None = None  # the proximity rule tested in place of the own gate
+
+    @property
+    def tested_gate(self) -> GateOverride:
+        """The gate of mode ``own``: the checkpoint's, or the proximity rule ``near``."""
+        return OWN_GATE if self.near is None else GateOverride.near(self.near)
 
     @property
     def metrics(self) -> tuple[str, ...]:
@@ -157,7 +169,7 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
             benchmark_pad: bool = False, episodes: int | None = None, num_envs: int = 8,
             seed: int | None = None, temperature: float = EvalConfig.temperature,
             num_agents: int | None = None, env: dict[str, object] | None = None,
-            tau_exec: float | None = None, modes=None) -> ControlRun:
+            tau_exec: float | None = None, modes=None, near: int | None = None) -> ControlRun:
     """Load and check everything before any episode runs (see the module docstring);
     raises :class:`~ucmar.config.ConfigError`,
     :class:`~ucmar.training.checkpoint.CheckpointError` or
@@ -178,6 +190,9 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
     for name, value in (("episodes", episodes), ("num_envs", num_envs)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ConfigError(f"{name}={value!r} is not valid; expected an integer >= 1")
+    if near is not None and tau_exec is not None:
+        raise ConfigError(f"near={near!r} and tau_exec={tau_exec!r} do not go together: the "
+                          "proximity rule replaces the student gate that tau_exec thresholds")
     ckpt, trained, env_cfg, policy = load_for_evaluation(
         checkpoint, None, num_agents=num_agents, episodes=episodes, num_envs=num_envs,
         seed=seed, temperature=temperature)
@@ -195,10 +210,14 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
             raise ConfigError(f"tau_exec={tau_exec!r} is not valid; expected null or a number "
                               "in [0, 1]")
         gate.execution_threshold = float(tau_exec)
+    radius = trained.env.obs_radius
+    if near is not None and (isinstance(near, bool) or not isinstance(near, int)
+                             or not 1 <= near <= radius):
+        raise ConfigError(f"near={near!r} is not valid; expected an integer in [1, {radius}] "
+                          "(cells, at most the checkpoint's view radius env.obs_radius)")
     spec = None
     if benchmark is not None:
         spec = load_benchmark(benchmark, benchmark_agents, benchmark_maps)
-        radius = trained.env.obs_radius
         if spec.obs_radius is not None and spec.obs_radius != radius:
             raise BenchmarkFileError(
                 f"{spec.path} asks for obs_radius={spec.obs_radius} but checkpoint "
@@ -209,7 +228,7 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
                           "give one count per call (benchmark_agents=32)")
     return ControlRun(Path(checkpoint), trained, policy, env_cfg, episodes, num_envs,
                       trained.eval.seed if seed is None else seed, temperature, spec,
-                      bool(benchmark_pad), ckpt.get("iteration"))
+                      bool(benchmark_pad), ckpt.get("iteration"), near)
 
 
 def play(run: ControlRun, execution: Execution) -> list[dict]:
@@ -250,7 +269,7 @@ def gate_control(run: ControlRun, *, actions=ACTIONS, modes=MODES) -> dict:
         played, gates = {}, {}
         for mode in modes:
             if mode == "own":
-                gates[mode] = OWN_GATE
+                gates[mode] = run.tested_gate
             elif mode == "random":
                 gates[mode] = GateOverride.bernoulli(measured_rate(played["own"]), run.seed)
             else:
@@ -323,6 +342,7 @@ def write(out: Path, run: ControlRun, result: dict, argv=None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     meta = {"checkpoint": str(run.checkpoint), "strategy": run.trained.comm.name,
             "iteration": run.iteration, "eval_seed": run.seed, "temperature": run.temperature,
+            "tested_gate": run.tested_gate.label,
             "interval": f"{CONFIDENCE:.0%} paired Student-t over episodes "
                         "(ucmar.metrics.paired_difference)"}
     if run.benchmark is not None:
@@ -338,9 +358,11 @@ def write(out: Path, run: ControlRun, result: dict, argv=None) -> dict:
              if run.benchmark is not None
              else f"{run.episodes} held-out episodes of {env_label(run.env)}")
     rates = ", ".join(f"{k} {v['rate']:.3f}" for k, v in result["summary"].items())
+    tested = ("the checkpoint's own gate" if run.near is None
+              else f"the proximity rule {run.tested_gate.label} in place of its own gate")
     write_markdown(out / TABLE_MD, "Paired random-gate control",
                    [f"Checkpoint `{run.checkpoint}` ({run.trained.comm.name}), {where}, eval "
-                    f"seed {run.seed}. Modes: own gate; a Bernoulli gate at the own gate's "
+                    f"seed {run.seed}. Modes: own: {tested}; a Bernoulli gate at its "
                     f"measured rate ({rates}); every gate open. Mean [95% CI].", modes,
                     "Paired by episode (own minus the other mode), 95% paired Student-t "
                     "interval over episodes.", diffs], [], command_line(NAME, argv))
@@ -387,6 +409,9 @@ def main(argv=None) -> dict:
     p.add_argument("--temperature", type=float, default=EvalConfig.temperature)
     p.add_argument("--tau_exec", type=float, default=None,
                    help="the student gate's execution threshold (default: the checkpoint's)")
+    p.add_argument("--near", type=int, default=None,
+                   help="test the proximity rule 'open where another agent is within NEAR "
+                        "cells' in place of the checkpoint's own gate")
     p.add_argument("--out", default=None, help="default: <run_dir>/gate_control/<env>")
     p.add_argument("--num_threads", type=int, default=None)
     args = parse_args(p, [a for a in argv if not a.startswith("env.")])
@@ -397,7 +422,8 @@ def main(argv=None) -> dict:
                   benchmark_agents=args.benchmark_agents, benchmark_maps=args.benchmark_maps,
                   benchmark_pad=args.benchmark_pad, episodes=args.episodes,
                   num_envs=args.num_envs, seed=args.seed, temperature=args.temperature,
-                  num_agents=args.num_agents, env=env, tau_exec=args.tau_exec, modes=modes)
+                  num_agents=args.num_agents, env=env, tau_exec=args.tau_exec, modes=modes,
+                  near=args.near)
     result = gate_control(run, actions=actions, modes=modes)
     out = Path(args.out) if args.out else default_out(run)
     saved = write(out, run, result, argv)
