@@ -260,6 +260,22 @@ def test_ucmar_kl_is_ucmar_with_the_kl_teacher_and_an_execution_threshold():
     assert (gate.threshold, gate.execution_threshold) == (0.5, 0.4)
 
 
+def test_a_bool_or_a_float_where_an_integer_belongs_is_refused_in_code_too():
+    """Hydra's schema refuses these on the command line; a config built in code reaches
+    ``validate``, which refuses them by name (True is an int to Python)."""
+    cfg = ExperimentConfig()
+    cases = [
+        (replace(cfg, comm=replace(cfg.comm, selector=replace(cfg.comm.selector, top_k=True))),
+         r"comm.selector.top_k=True.*integer >= 1"),
+        (replace(cfg, seed=True), r"seed=True.*integer >= 0"),
+        (replace(cfg, algo=replace(cfg.algo, imitation=replace(cfg.algo.imitation, rounds=1.5))),
+         r"algo.imitation.rounds=1.5.*integer >= 0"),
+    ]
+    for bad, message in cases:
+        with pytest.raises(ConfigError, match=message):
+            validate(bad)
+
+
 def test_unknown_key_is_refused():
     with pytest.raises(ConfigError, match="radious"):
         to_dataclass({"comm": {"selector": {"radious": 3}}})

@@ -45,16 +45,16 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
                 "algo.imitation.attempts"]
     for path in positive:
         value = _get(cfg, path)
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        if not _integer(value, 1):
             bad(path, value, "an integer >= 1")
     sel = cfg.comm.selector
     if sel.radius is not None and not sel.radius >= 0:
         bad("comm.selector.radius", sel.radius, "a number >= 0, or null for all agents")
-    if sel.top_k is not None and (not isinstance(sel.top_k, int) or sel.top_k < 1):
+    if sel.top_k is not None and not _integer(sel.top_k, 1):
         bad("comm.selector.top_k", sel.top_k, "an integer >= 1, or null for all in radius")
     offset_clip = cfg.comm.relative_position
     if offset_clip is not None:
-        if not isinstance(offset_clip, int) or isinstance(offset_clip, bool) or offset_clip < 1:
+        if not _integer(offset_clip, 1):
             bad("comm.relative_position", offset_clip, "null or an integer >= 1")
     if cfg.comm.tau_exec is not None and not 0.0 <= cfg.comm.tau_exec <= 1.0:
         bad("comm.tau_exec", cfg.comm.tau_exec, "null or a number in [0, 1]")
@@ -69,10 +69,10 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if cfg.comm.teacher.percentile is not None and not 0.0 < cfg.comm.teacher.percentile < 100.0:
         bad("comm.teacher.percentile", cfg.comm.teacher.percentile, "null or a number in (0, 100)")
     episodes = cfg.algo.imitation.episodes
-    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 0:
+    if not _integer(episodes, 0):
         bad("algo.imitation.episodes", episodes, "an integer >= 0 (0: no imitation)")
     frames = cfg.algo.total_frames
-    if not isinstance(frames, int) or isinstance(frames, bool) or frames < (0 if episodes else 1):
+    if not _integer(frames, 0 if episodes else 1):
         bad("algo.total_frames", frames, "an integer >= 1 (0 only with algo.imitation.episodes "
             "> 0: behaviour cloning alone, no PPO)")
     expert = cfg.algo.imitation.expert
@@ -123,19 +123,19 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if icfg.goal_wait_cap is not None and not 0.0 <= icfg.goal_wait_cap < 1.0:
         bad("algo.imitation.goal_wait_cap", icfg.goal_wait_cap, "null or a number in [0, 1)")
     rounds = icfg.rounds
-    if not isinstance(rounds, int) or isinstance(rounds, bool) or rounds < 0:
+    if not _integer(rounds, 0):
         bad("algo.imitation.rounds", rounds, "an integer >= 0 (0: no data aggregation)")
     if rounds:
         for path in ("algo.imitation.round_episodes", "algo.imitation.round_epochs",
                      "algo.imitation.round_stride"):
             value = _get(cfg, path)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            if not _integer(value, 1):
                 bad(path, value, "an integer >= 1")
         if not episodes:
             bad("algo.imitation.rounds", rounds, "0 without demonstrations "
                 "(algo.imitation.episodes=0: nothing is cloned to aggregate on)")
     start = icfg.beta_c_start  # after the rounds' checks: the epochs it counts include theirs
-    if not isinstance(start, int) or isinstance(start, bool) or start < 0:
+    if not _integer(start, 0):
         bad("algo.imitation.beta_c_start", start, "an integer >= 0 (0: from the first epoch)")
     cloning_epochs = icfg.epochs + (rounds * icfg.round_epochs if rounds else 0)
     if start and not (icfg.beta_c > 0 and start < cloning_epochs):
@@ -195,13 +195,10 @@ def check_sequences(algo: AlgoConfig) -> None:
 def check_seeds_threads_and_finite(cfg: ExperimentConfig) -> None:
     """Seeds are integers >= 0, ``num_threads`` null or >= 1, and no number anywhere in
     the config (``env.map_options`` included) is NaN or infinite."""
-    def is_int(v):
-        return isinstance(v, int) and not isinstance(v, bool)
-
     for path in ("seed", "eval.seed"):
-        if not is_int(_get(cfg, path)) or _get(cfg, path) < 0:
+        if not _integer(_get(cfg, path), 0):
             raise ConfigError(f"{path}={_get(cfg, path)!r} is not valid; expected an integer >= 0")
-    if cfg.num_threads is not None and (not is_int(cfg.num_threads) or cfg.num_threads < 1):
+    if cfg.num_threads is not None and not _integer(cfg.num_threads, 1):
         raise ConfigError(f"num_threads={cfg.num_threads!r} is not valid; expected null "
                           "(the free cores) or an integer >= 1")
     for path, value in _leaves(asdict(cfg)):
@@ -267,9 +264,14 @@ def check_extra_sets(extra_sets, taken: list[tuple[str, int]]) -> None:
         taken = [*taken, here]
 
 
+def _integer(value, low: int) -> bool:
+    """Whether ``value`` is an integer (not a bool) of at least ``low``."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= low
+
+
 def _count(n) -> bool:
-    """Whether ``n`` is an integer >= 1 (not a bool): an agent count or a number of episodes."""
-    return isinstance(n, int) and not isinstance(n, bool) and n >= 1
+    """Whether ``n`` is an integer >= 1: an agent count or a number of episodes."""
+    return _integer(n, 1)
 
 
 def _get(cfg, path: str):
