@@ -153,22 +153,27 @@ def test_the_bernoulli_rate_is_p_on_many_agent_steps(p):
 
 
 def test_the_near_gate_opens_where_another_active_agent_is_within_d_cells():
-    """Hand-placed agents, Chebyshev distances worked out by hand: (0, 0) and (2, 1) are 2
-    apart, (2, 1) and (5, 5) 4 apart, (5, 5) and (9, 9) 4 apart, the inactive (5, 6) beside
-    (5, 5) does not count, and an inactive agent's own gate stays shut."""
+    """Hand-placed agents, distances worked out by hand: by Chebyshev (0, 0) and (2, 1) are
+    2 apart, (2, 1) and (5, 5) 4 apart, (5, 5) and (9, 9) 4 apart; the inactive (5, 6)
+    beside (5, 5) does not count, and an inactive agent's own gate stays shut."""
     from ucmar.execution import _OverrideHook
     from tensordict import TensorDict
 
     position = torch.tensor([[[0, 0], [2, 1], [5, 5], [9, 9], [5, 6]]])
     active = torch.tensor([[True, True, True, True, False]])
-    expected = {1: [0, 0, 0, 0, 0], 2: [1, 1, 0, 0, 0], 4: [1, 1, 1, 1, 0]}
-    for d, want in expected.items():
+    expected = {  # Manhattan 3, 7, 8 and squared Euclidean 5, 25, 32 for the same pairs
+        (1, "chebyshev"): [0, 0, 0, 0, 0], (2, "chebyshev"): [1, 1, 0, 0, 0],
+        (4, "chebyshev"): [1, 1, 1, 1, 0], (2, "manhattan"): [0, 0, 0, 0, 0],
+        (3, "manhattan"): [1, 1, 0, 0, 0], (8, "manhattan"): [1, 1, 1, 1, 0],
+        (2, "euclidean"): [0, 0, 0, 0, 0], (5, "euclidean"): [1, 1, 1, 0, 0]}
+    for (d, metric), want in expected.items():
         td = TensorDict({keys.POSITION: position, keys.ACTIVE: active,
                          keys.GATE: torch.full((1, 5, 1), 0.5)}, batch_size=[1])
-        out = _OverrideHook(GateOverride.near(d))(None, (td,), td)
-        assert out.get(keys.GATE).squeeze(-1).tolist() == [want], d
-        assert out.get(keys.GATE_WEIGHT).squeeze(-1).tolist() == [want], d
+        out = _OverrideHook(GateOverride.near(d, metric))(None, (td,), td)
+        assert out.get(keys.GATE).squeeze(-1).tolist() == [want], (d, metric)
+        assert out.get(keys.GATE_WEIGHT).squeeze(-1).tolist() == [want], (d, metric)
     assert GateOverride.near(3).label == "near(d=3)"
+    assert GateOverride.near(1, "manhattan").label == "near(d=1, manhattan)"
 
 
 def test_the_bernoulli_draws_repeat_with_their_seed_and_change_with_it():
@@ -204,6 +209,8 @@ def test_bad_overrides_and_options_are_refused_by_name():
     for bad in (0, 1.5, True, None):
         with pytest.raises(ValueError, match=rf"distance={bad!r} is not valid"):
             GateOverride("near", distance=bad)
+    with pytest.raises(ValueError, match=r"metric='taxi' is not valid.*'manhattan'"):
+        GateOverride.near(1, "taxi")
     with pytest.raises(ValueError, match=r"'open' takes no distance"):
         GateOverride("open", distance=2)
     with pytest.raises(ValueError, match=r"p=1.5"):

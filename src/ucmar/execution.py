@@ -29,8 +29,9 @@ Gate override (:class:`GateOverride`): what the fused gate is, everything else u
   env's and the actions' random streams are exactly those of ``own``.
 - ``open``: ``g = 1`` for every active agent.
 - ``near`` at distance ``d``: ``g = 1`` where another active agent stands within ``d``
-  cells (Chebyshev, the shape of the agent's square view; ``d`` at most the view's radius
-  keeps the rule one the agent could compute from its own observation), else 0. A
+  cells, else 0; ``metric`` is the selector's (``chebyshev``, the shape of the agent's
+  square view, by default; ``manhattan``; ``euclidean``), and ``d`` at most the view's
+  radius keeps the rule one the agent could compute from its own observation. A
   hand-written proximity rule, not a learned gate: the gate control tests it against a
   coin at its own rate, which says whether *where* agents meet is what decides when a
   message matters (beyond the paper).
@@ -57,6 +58,7 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
+from ucmar.config import DISTANCES
 from ucmar.envs.factory import with_policy_transforms
 from ucmar.masking import active_mask
 from ucmar.modules.gates import hard_gates
@@ -77,12 +79,13 @@ class GateOverride:
     """The executed gate: ``mode`` one of :data:`GATE_OVERRIDES` (see the module
     docstring); ``p`` the Bernoulli rate (``bernoulli`` only, in [0, 1]); ``seed`` the seed
     of the Bernoulli draws' own generator; ``distance`` the cells of ``near`` (an integer
-    >= 1, ``near`` only)."""
+    >= 1) and ``metric`` its distance (one of ``config.DISTANCES``), ``near`` only."""
 
     mode: str = "own"
     p: float | None = None
     seed: int = 0
     distance: int | None = None
+    metric: str = "chebyshev"
 
     def __post_init__(self) -> None:
         if self.mode not in GATE_OVERRIDES:
@@ -102,6 +105,9 @@ class GateOverride:
             if isinstance(d, bool) or not isinstance(d, int) or d < 1:
                 raise ValueError(f"the near gate's distance={d!r} is not valid; expected an "
                                  "integer >= 1 (cells)")
+            if self.metric not in DISTANCES:
+                raise ValueError(f"the near gate's metric={self.metric!r} is not valid; "
+                                 f"expected one of {list(DISTANCES)}")
         elif d is not None:
             raise ValueError(f"gate override {self.mode!r} takes no distance, got "
                              f"distance={d!r} (only 'near' has one)")
@@ -111,25 +117,31 @@ class GateOverride:
         return cls("bernoulli", p, seed)
 
     @classmethod
-    def near(cls, distance: int) -> GateOverride:
-        return cls("near", distance=distance)
+    def near(cls, distance: int, metric: str = "chebyshev") -> GateOverride:
+        return cls("near", distance=distance, metric=metric)
 
     @property
     def label(self) -> str:
-        """``own``, ``bernoulli(p=0.312)``, ``open`` or ``near(d=2)``."""
+        """``own``, ``bernoulli(p=0.312)``, ``open``, ``near(d=2)`` (Chebyshev) or
+        ``near(d=1, manhattan)``."""
         if self.mode == "bernoulli":
             return f"bernoulli(p={self.p:.3g})"
-        return f"near(d={self.distance})" if self.mode == "near" else self.mode
+        if self.mode == "near":
+            metric = "" if self.metric == "chebyshev" else f", {self.metric}"
+            return f"near(d={self.distance}{metric})"
+        return self.mode
 
 
 OWN_GATE = GateOverride()
 OPEN_GATE = GateOverride("open")
 
 
-def _someone_near(position: torch.Tensor, active: torch.Tensor, distance: int) -> torch.Tensor:
-    """``(*B, N)`` bool: another active agent within Chebyshev ``distance`` of each agent
-    (positions ``(*B, N, 2)``, ``active`` ``(*B, N)``)."""
-    near = pairwise_distance(position, "chebyshev") <= distance  # (*B, N, N)
+def _someone_near(position: torch.Tensor, active: torch.Tensor, distance: int,
+                  metric: str) -> torch.Tensor:
+    """``(*B, N)`` bool: another active agent within ``distance`` of each agent by
+    ``metric`` (positions ``(*B, N, 2)``, ``active`` ``(*B, N)``)."""
+    bound = distance * distance if metric == "euclidean" else distance  # squared there
+    near = pairwise_distance(position, metric) <= bound  # (*B, N, N)
     near &= active.unsqueeze(-2)  # the other agent is active
     near &= ~torch.eye(near.shape[-1], dtype=torch.bool, device=near.device)
     return near.any(-1)
@@ -154,8 +166,8 @@ class _OverrideHook:
         mode = self.override.mode
         active = active_mask(output, keys.ACTIVE, own.shape[:-1])
         if mode == "near":
-            prob = _someone_near(output.get(keys.POSITION), active,
-                                 self.override.distance).unsqueeze(-1).to(own.dtype)
+            prob = _someone_near(output.get(keys.POSITION), active, self.override.distance,
+                                 self.override.metric).unsqueeze(-1).to(own.dtype)
         else:
             prob = torch.full_like(own, 1.0 if mode == "open" else self.override.p)
         if mode == "bernoulli":

@@ -137,12 +137,14 @@ def test_a_benchmark_file_scores_isr_and_csr_per_instance(checkpoints, tmp_path)
     ("tau_exec=0.7", "tau_exec=0.7 needs a checkpoint whose gate is the student gate"),
     ("near=0", r"near=0 is not valid; expected an integer in \[1, 5\]"),
     ("near=6", r"near=6 is not valid; expected an integer in \[1, 5\]"),
+    ("near_metric=manhattan", r"near_metric='manhattan' needs near=D"),
+    ("near=1 near_metric=taxi", r"near_metric='taxi' is not valid.*'chebyshev'"),
 ])
 def test_bad_input_is_refused_by_name_before_any_work(checkpoints, tmp_path, argument,
                                                      message):
     out = tmp_path / "never"
     with pytest.raises(ConfigError, match=message):
-        G.main([f"checkpoint={checkpoints['always']}", argument, f"out={out}"])
+        G.main([f"checkpoint={checkpoints['always']}", *argument.split(), f"out={out}"])
     assert not out.exists()
 
 

@@ -3,7 +3,8 @@
     python -m ucmar.analysis.gate_control checkpoint=runs/RUN/checkpoint.pt
         [episodes=32] [num_envs=8] [seed=<the checkpoint's eval.seed>]
         [actions=sampled,greedy] [modes=own,random,open] [temperature=1.0] [tau_exec=0.7]
-        [num_agents=N] [env.KEY=VALUE ...] [near=D] [out=<run_dir>/gate_control/<env>]
+        [num_agents=N] [env.KEY=VALUE ...] [near=D [near_metric=chebyshev]]
+        [out=<run_dir>/gate_control/<env>]
         [num_threads=1]
     python -m ucmar.analysis.gate_control checkpoint=... benchmark=EXPERIMENT.yaml
         [benchmark_agents=8,32] [benchmark_maps=16] [benchmark_pad=false] [...]
@@ -20,8 +21,9 @@ One checkpoint runs on the same episodes with the same seeds three ways
 - ``open``: every gate of an active agent open.
 
 With ``near=D`` the gate tested in place of ``own`` is a proximity rule
-(``GateOverride.near``): open where another agent stands within ``D`` cells (Chebyshev,
-``D`` at most the view's radius, so the agent could compute it from its own view), and
+(``GateOverride.near``): open where another agent stands within ``D`` cells
+(``near_metric``: Chebyshev by default, or ``manhattan`` / ``euclidean``; ``D`` at most the
+view's radius, so the agent could compute it from its own view), and
 ``random`` takes that rule's rate. It asks whether *where* agents meet is what decides
 when a message matters, a rule a learned gate would have to beat (beyond the paper).
 
@@ -71,7 +73,7 @@ from ucmar.analysis.cli import boolean, command_line, csv_list, int_list, parse_
 from ucmar.analysis.report import md_table, write_markdown
 from ucmar.checkpoint_evaluation import load_for_evaluation
 from ucmar.cli import ArgumentParser
-from ucmar.config import ConfigError, EnvConfig, EvalConfig, env_label
+from ucmar.config import DISTANCES, ConfigError, EnvConfig, EvalConfig, env_label
 from ucmar.evaluation import evaluate_execution
 from ucmar.execution import OPEN_GATE, OWN_GATE, Execution, GateOverride
 from ucmar.metrics import METRICS, mean_and_interval, paired_difference
@@ -154,11 +156,13 @@ class ControlRun:
     benchmark_pad: bool = False
     iteration: int | None = None
     near: int | None = None  # the proximity rule tested in place of the own gate
+    near_metric: str = "chebyshev"
 
     @property
     def tested_gate(self) -> GateOverride:
         """The gate of mode ``own``: the checkpoint's, or the proximity rule ``near``."""
-        return OWN_GATE if self.near is None else GateOverride.near(self.near)
+        return (OWN_GATE if self.near is None
+                else GateOverride.near(self.near, self.near_metric))
 
     @property
     def metrics(self) -> tuple[str, ...]:
@@ -169,7 +173,8 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
             benchmark_pad: bool = False, episodes: int | None = None, num_envs: int = 8,
             seed: int | None = None, temperature: float = EvalConfig.temperature,
             num_agents: int | None = None, env: dict[str, object] | None = None,
-            tau_exec: float | None = None, modes=None, near: int | None = None) -> ControlRun:
+            tau_exec: float | None = None, modes=None, near: int | None = None,
+            near_metric: str = "chebyshev") -> ControlRun:
     """Load and check everything before any episode runs (see the module docstring);
     raises :class:`~ucmar.config.ConfigError`,
     :class:`~ucmar.training.checkpoint.CheckpointError` or
@@ -215,6 +220,12 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
                              or not 1 <= near <= radius):
         raise ConfigError(f"near={near!r} is not valid; expected an integer in [1, {radius}] "
                           "(cells, at most the checkpoint's view radius env.obs_radius)")
+    if near is None and near_metric != "chebyshev":
+        raise ConfigError(f"near_metric={near_metric!r} needs near=D (the proximity rule's "
+                          "distance)")
+    if near_metric not in DISTANCES:
+        raise ConfigError(f"near_metric={near_metric!r} is not valid; expected one of "
+                          f"{list(DISTANCES)}")
     spec = None
     if benchmark is not None:
         spec = load_benchmark(benchmark, benchmark_agents, benchmark_maps)
@@ -228,7 +239,7 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
                           "give one count per call (benchmark_agents=32)")
     return ControlRun(Path(checkpoint), trained, policy, env_cfg, episodes, num_envs,
                       trained.eval.seed if seed is None else seed, temperature, spec,
-                      bool(benchmark_pad), ckpt.get("iteration"), near)
+                      bool(benchmark_pad), ckpt.get("iteration"), near, near_metric)
 
 
 def play(run: ControlRun, execution: Execution) -> list[dict]:
@@ -412,6 +423,7 @@ def main(argv=None) -> dict:
     p.add_argument("--near", type=int, default=None,
                    help="test the proximity rule 'open where another agent is within NEAR "
                         "cells' in place of the checkpoint's own gate")
+    p.add_argument("--near_metric", default="chebyshev", help=f"one of {','.join(DISTANCES)}")
     p.add_argument("--out", default=None, help="default: <run_dir>/gate_control/<env>")
     p.add_argument("--num_threads", type=int, default=None)
     args = parse_args(p, [a for a in argv if not a.startswith("env.")])
@@ -423,7 +435,7 @@ def main(argv=None) -> dict:
                   benchmark_pad=args.benchmark_pad, episodes=args.episodes,
                   num_envs=args.num_envs, seed=args.seed, temperature=args.temperature,
                   num_agents=args.num_agents, env=env, tau_exec=args.tau_exec, modes=modes,
-                  near=args.near)
+                  near=args.near, near_metric=args.near_metric)
     result = gate_control(run, actions=actions, modes=modes)
     out = Path(args.out) if args.out else default_out(run)
     saved = write(out, run, result, argv)
