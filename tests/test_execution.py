@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs.utils import exploration_type
 
 from ucmar import keys
@@ -18,6 +19,7 @@ from ucmar.execution import (
     OPEN_GATE,
     Execution,
     GateOverride,
+    _OverrideHook,
     action_exploration,
 )
 from ucmar.strategies import build_policy
@@ -156,9 +158,6 @@ def test_the_near_gate_opens_where_another_active_agent_is_within_d_cells():
     """Hand-placed agents, distances worked out by hand: by Chebyshev (0, 0) and (2, 1) are
     2 apart, (2, 1) and (5, 5) 4 apart, (5, 5) and (9, 9) 4 apart; the inactive (5, 6)
     beside (5, 5) does not count, and an inactive agent's own gate stays shut."""
-    from ucmar.execution import _OverrideHook
-    from tensordict import TensorDict
-
     position = torch.tensor([[[0, 0], [2, 1], [5, 5], [9, 9], [5, 6]]])
     active = torch.tensor([[True, True, True, True, False]])
     expected = {  # Manhattan 3, 7, 8 and squared Euclidean 5, 25, 32 for the same pairs
