@@ -155,14 +155,8 @@ class ControlRun:
     benchmark: object = None  # a BenchmarkSpec
     benchmark_pad: bool = False
     iteration: int | None = None
-    near: int | None = None  # the proximity rule tested in place of the own gate
-    near_metric: str = "chebyshev"
-
-    @property
-    def tested_gate(self) -> GateOverride:
-        """The gate of mode ``own``: the checkpoint's, or the proximity rule ``near``."""
-        return (OWN_GATE if self.near is None
-                else GateOverride.near(self.near, self.near_metric))
+    # the gate of mode ``own``: the checkpoint's, or the proximity rule of ``near=D``
+    tested_gate: GateOverride = OWN_GATE
 
     @property
     def metrics(self) -> tuple[str, ...]:
@@ -239,7 +233,8 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
                           "give one count per call (benchmark_agents=32)")
     return ControlRun(Path(checkpoint), trained, policy, env_cfg, episodes, num_envs,
                       trained.eval.seed if seed is None else seed, temperature, spec,
-                      bool(benchmark_pad), ckpt.get("iteration"), near, near_metric)
+                      bool(benchmark_pad), ckpt.get("iteration"),
+                      OWN_GATE if near is None else GateOverride.near(near, near_metric))
 
 
 def play(run: ControlRun, execution: Execution) -> list[dict]:
@@ -369,7 +364,7 @@ def write(out: Path, run: ControlRun, result: dict, argv=None) -> dict:
              if run.benchmark is not None
              else f"{run.episodes} held-out episodes of {env_label(run.env)}")
     rates = ", ".join(f"{k} {v['rate']:.3f}" for k, v in result["summary"].items())
-    tested = ("the checkpoint's own gate" if run.near is None
+    tested = ("the checkpoint's own gate" if run.tested_gate == OWN_GATE
               else f"the proximity rule {run.tested_gate.label} in place of its own gate")
     write_markdown(out / TABLE_MD, "Paired random-gate control",
                    [f"Checkpoint `{run.checkpoint}` ({run.trained.comm.name}), {where}, eval "
