@@ -8,11 +8,53 @@ import torch
 
 from ucmar.config import ConfigError, ImitationConfig, ModelConfig, comm_preset, validate
 from ucmar.losses.imitation_gate import (
+    conflict_risk,
     demonstration_gain,
     dropout_logits,
     gate_score,
     imitation_gate_targets,
+    move_conflicts,
 )
+
+WAIT, UP, DOWN, LEFT, RIGHT = range(5)  # POGEMA's actions: (0,0), (-1,0), (1,0), (0,-1), (0,1)
+
+
+def test_move_conflicts_are_vertex_and_swap_conflicts_with_the_others_expert_moves():
+    # A (2,2) and B (2,3) side by side, B's expert move LEFT into A's cell; C (0,2) moves
+    # DOWN to (1,2); D (5,5) waits far away; E (2,4) is inactive and never counts.
+    position = torch.tensor([[[2, 2], [2, 3], [0, 2], [5, 5], [2, 4]]])
+    expert = torch.tensor([[RIGHT, LEFT, DOWN, WAIT, LEFT]])
+    active = torch.tensor([[True, True, True, True, False]])
+    c = move_conflicts(position, expert, active)
+    # A: WAIT meets B in (2,2) (vertex); UP reaches (1,2), C's next cell (vertex); RIGHT
+    # swaps with B; DOWN (3,2) and LEFT (2,1) are free.
+    assert c[0, 0].tolist() == [True, True, False, False, True]
+    # B: WAIT stays at (2,3), which A's expert move reaches (vertex); LEFT swaps with A;
+    # RIGHT (2,4) is the inactive E's cell -> free; UP (1,3) and DOWN (3,3) are free.
+    assert c[0, 1].tolist() == [True, False, False, True, False]
+    # C: DOWN reaches (1,2), free (A's expert move is RIGHT); WAIT stays at (0,2): free.
+    assert c[0, 2].tolist() == [False] * 5
+    assert c[0, 3].tolist() == [False] * 5
+    # the inactive agent's own moves are scored against the others (A reaches (2,3))
+    assert c[0, 4].tolist() == [False, False, False, True, False]
+
+
+def test_the_conflict_score_is_the_no_message_probability_of_a_conflicting_move():
+    position = torch.tensor([[[2, 2], [2, 3], [0, 2], [5, 5], [2, 4]]])
+    expert = torch.tensor([[RIGHT, LEFT, DOWN, WAIT, LEFT]])
+    active = torch.tensor([[True, True, True, True, False]])
+    # A: pi_obs = (1/2, 1/8, 1/8, 1/8, 1/8); conflicts on WAIT, UP, RIGHT: 1/2 + 1/8 + 1/8
+    logits_obs = torch.zeros(1, 5, 5)
+    logits_obs[0, 0, WAIT] = math.log(4.0)
+    risk = conflict_risk(logits_obs, position, expert, active)
+    # B: uniform, conflicts on WAIT and LEFT: 2/5; the inactive agent scores 0
+    torch.testing.assert_close(risk, torch.tensor([[0.75, 0.4, 0.0, 0.0, 0.0]]))
+    # the full logits play no part: the score is the risk of acting without the message
+    score = gate_score("conflict", logits_obs, logits_obs + 7.0, expert,
+                       position=position, active=active)
+    torch.testing.assert_close(score, risk)
+    with pytest.raises(ValueError, match="position= and active="):
+        gate_score("conflict", logits_obs, logits_obs, expert)
 
 
 def test_the_gain_is_how_much_more_likely_the_message_makes_the_expert_action():
@@ -64,7 +106,9 @@ def test_message_dropout_takes_the_no_message_logits_at_its_rate():
     assert ((mixed == 0).all(-1) | (mixed == 1).all(-1)).all()  # whole rows, never mixed
 
 
-def test_cloning_trains_the_student_gate_on_the_gain(tiny):
+@pytest.mark.parametrize("score,target", [("gain", dict(gate_top=0.5)),
+                                          ("conflict", dict(gate_margin=0.02))])
+def test_cloning_trains_the_student_gate_on_its_score(tiny, score, target):
     from ucmar.strategies import build_policy
     from ucmar.training.imitation import clone, collect_demonstrations
 
@@ -77,7 +121,7 @@ def test_cloning_trains_the_student_gate_on_the_gain(tiny):
     comm = replace(comm, selector=replace(comm.selector, top_k=None))
     policy = build_policy(comm, ModelConfig(hidden=32, conv_channels=8, message_dim=16), 11, 7)
     icfg = ImitationConfig(episodes=4, epochs=12, minibatch=8, lr=3e-3, message_dropout=0.5,
-                           gate_score="gain", gate_top=0.5)
+                           gate_score=score, **target)
     rows = clone(policy, demos, icfg, kappa=0.05, beta_v=0.5, max_grad_norm=0.5)
     assert {"loss_bc_full", "loss_bc_obs", "loss_gate", "gate_rate"} <= rows[0].keys()
     assert rows[-1]["loss_gate"] < rows[0]["loss_gate"]
@@ -91,6 +135,7 @@ def test_cloning_trains_the_student_gate_on_the_gain(tiny):
     (dict(message_dropout=1.5), "algo.imitation.message_dropout=1.5"),
     (dict(gate_top=-0.1), "algo.imitation.gate_top=-0.1"),
     (dict(gate_score="entropy"), "algo.imitation.gate_score='entropy'"),
+    (dict(gate_score="conflict", gate_margin="high"), "algo.imitation.gate_margin='high'"),
 ])
 def test_bad_imitation_gate_settings_are_refused_by_name(tiny, overrides, message):
     cfg = tiny(comm=comm_preset("always"))

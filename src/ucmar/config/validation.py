@@ -83,6 +83,10 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     for path in ("algo.imitation.message_dropout", "algo.imitation.gate_top"):
         if not 0.0 <= _get(cfg, path) <= 1.0:
             bad(path, _get(cfg, path), "a number in [0, 1]")
+    margin = icfg.gate_margin
+    if margin is not None and (not isinstance(margin, int | float) or isinstance(margin, bool)
+                               or margin != margin):
+        bad("algo.imitation.gate_margin", margin, "null or a number")
     if episodes and icfg.gate_score is not None and cfg.comm.gate != "student":
         bad("algo.imitation.gate_score", icfg.gate_score,
             f"null with comm.gate={cfg.comm.gate!r} (only the student gate is learned from a "

@@ -8,8 +8,13 @@ policy (the paper's ``dH``, Eq. 27, which the messages that matter most often *l
 - :func:`demonstration_gain` ``= log pi_full(a*) - log pi_obs(a*)``, with
   ``pi_full = pi(Fuse(z_obs, Msg))`` and ``pi_obs = pi(z_obs)`` (Eq. 24-25): how much more
   likely the message makes the expert's move.
-- :func:`gate_score` is that gain, ``KL(pi_full || pi_obs)`` (I2C's causal effect) or the
-  paper's ``dH``, per agent-step.
+- :func:`conflict_risk` ``= sum_a pi_obs(a) c(a)``: the probability that the agent's move
+  drawn without the message collides with a neighbour's next move in the expert's joint
+  plan (``c(a) = 1`` where action ``a`` reaches the cell another agent's expert move reaches,
+  or swaps cells with it). The message carries the neighbours' intentions; this says where
+  acting without them runs into one.
+- :func:`gate_score` is that gain, ``KL(pi_full || pi_obs)`` (I2C's causal effect), the
+  paper's ``dH`` or the conflict risk, per agent-step.
 - :func:`imitation_gate_targets` labels the informative agent-steps (active, with a
   neighbour) whose score is above ``margin``, or among the ``top`` share of the minibatch's
   scores: the target ``y`` of the student gate ``g_hat = G_phi(z_obs)`` (Eq. 19, 21), which
@@ -25,9 +30,9 @@ from __future__ import annotations
 
 import torch
 
+from ucmar.config import IMITATION_GATE_SCORES as SCORES
+from ucmar.envs.moves import MOVES
 from ucmar.losses.teacher import entropy_reduction, message_kl
-
-SCORES = ("gain", "kl", "dh")
 
 
 def demonstration_gain(logits_obs: torch.Tensor, logits_full: torch.Tensor,
@@ -39,9 +44,44 @@ def demonstration_gain(logits_obs: torch.Tensor, logits_full: torch.Tensor,
     return full - obs
 
 
+def move_conflicts(position: torch.Tensor, expert: torch.Tensor,
+                   active: torch.Tensor) -> torch.Tensor:
+    """``c`` bool ``(*B, N, A)``: agent ``i``'s action ``a`` collides with another active
+    agent ``j`` moving by its expert action ``a*_j``: a vertex conflict (both reach the same
+    cell) or a swap (``i`` reaches ``j``'s cell while ``j`` reaches ``i``'s). ``position``
+    ``(*B, N, 2)`` (row, column), ``expert`` and ``active`` ``(*B, N)``; obstacles are not
+    looked at (a move into a wall is no collision with an agent)."""
+    moves = torch.tensor(MOVES, device=position.device)  # (A, 2)
+    position = position.long()
+    reached = position.unsqueeze(-2) + moves  # (*B, N, A, 2): i's cell after action a
+    expert_next = position + moves[expert.long()]  # (*B, N, 2): j's cell after a*_j
+    others = active.unsqueeze(-2) & ~torch.eye(active.shape[-1], dtype=torch.bool,
+                                                 device=active.device)  # (*B, N_i, N_j)
+    vertex = (reached.unsqueeze(-2) == expert_next[..., None, None, :, :]).all(-1)
+    into_j = (reached.unsqueeze(-2) == position[..., None, None, :, :]).all(-1)
+    j_into_i = (expert_next.unsqueeze(-3) == position.unsqueeze(-2)).all(-1)  # (*B, N_i, N_j)
+    swap = into_j & j_into_i.unsqueeze(-2)
+    return ((vertex | swap) & others.unsqueeze(-2)).any(-1)
+
+
+def conflict_risk(logits_obs: torch.Tensor, position: torch.Tensor, expert: torch.Tensor,
+                  active: torch.Tensor) -> torch.Tensor:
+    """``sum_a pi_obs(a) c(a)`` (:func:`move_conflicts`), detached, 0 for an inactive agent:
+    ``(*B, N)``."""
+    conflicts = move_conflicts(position, expert, active).to(logits_obs.dtype)
+    risk = (torch.softmax(logits_obs.detach(), -1) * conflicts).sum(-1)
+    return risk * active.to(risk.dtype)
+
+
 def gate_score(score: str, logits_obs: torch.Tensor, logits_full: torch.Tensor,
-               expert: torch.Tensor) -> torch.Tensor:
-    """The per-agent-step score that the gate target thresholds (:data:`SCORES`)."""
+               expert: torch.Tensor, *, position: torch.Tensor | None = None,
+               active: torch.Tensor | None = None) -> torch.Tensor:
+    """The per-agent-step score that the gate target thresholds (:data:`SCORES`);
+    ``conflict`` needs the agents' ``position`` and ``active`` mask."""
+    if score == "conflict":
+        if position is None or active is None:
+            raise ValueError("gate_score='conflict' needs position= and active=")
+        return conflict_risk(logits_obs, position, expert, active)
     if score == "gain":
         return demonstration_gain(logits_obs, logits_full, expert)
     if score == "kl":
