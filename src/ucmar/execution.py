@@ -63,7 +63,7 @@ from ucmar.envs.factory import with_policy_transforms
 from ucmar.masking import active_mask
 from ucmar.modules.gates import hard_gates
 from ucmar.modules.heads import sampling_temperature
-from ucmar.modules.neighbours import pairwise_distance
+from ucmar.modules.neighbours import someone_within
 
 GATE_OVERRIDES = ("own", "bernoulli", "open", "near")
 
@@ -136,17 +136,6 @@ OWN_GATE = GateOverride()
 OPEN_GATE = GateOverride("open")
 
 
-def _someone_near(position: torch.Tensor, active: torch.Tensor, distance: int,
-                  metric: str) -> torch.Tensor:
-    """``(*B, N)`` bool: another active agent within ``distance`` of each agent by
-    ``metric`` (positions ``(*B, N, 2)``, ``active`` ``(*B, N)``)."""
-    bound = distance * distance if metric == "euclidean" else distance  # squared there
-    near = pairwise_distance(position, metric) <= bound  # (*B, N, N)
-    near &= active.unsqueeze(-2)  # the other agent is active
-    near &= ~torch.eye(near.shape[-1], dtype=torch.bool, device=near.device)
-    return near.any(-1)
-
-
 class _OverrideHook:
     """Forward hook of a gate module: rewrites its ``(*B, N, 1)`` outputs ``gate``,
     ``gate_weight`` (``g * active``) and ``gate_prob`` (``p``) by ``override``."""
@@ -166,7 +155,7 @@ class _OverrideHook:
         mode = self.override.mode
         active = active_mask(output, keys.ACTIVE, own.shape[:-1])
         if mode == "near":
-            prob = _someone_near(output.get(keys.POSITION), active, self.override.distance,
+            prob = someone_within(output.get(keys.POSITION), active, self.override.distance,
                                  self.override.metric).unsqueeze(-1).to(own.dtype)
         else:
             prob = torch.full_like(own, 1.0 if mode == "open" else self.override.p)

@@ -57,6 +57,17 @@ def test_the_conflict_score_is_the_no_message_probability_of_a_conflicting_move(
         gate_score("conflict", logits_obs, logits_obs, expert)
 
 
+def test_the_near_score_marks_the_agents_with_another_active_agent_one_step_away():
+    # A (2,2) and B (2,3) are one step apart; C (0,2) is two steps from A; D (5,5) is alone;
+    # E (6,5) is one step from D but inactive, so D has no one near and E scores 0
+    position = torch.tensor([[[2, 2], [2, 3], [0, 2], [5, 5], [6, 5]]])
+    active = torch.tensor([[True, True, True, True, False]])
+    logits = torch.zeros(1, 5, 5)
+    score = gate_score("near", logits, logits, torch.zeros(1, 5, dtype=torch.long),
+                       position=position, active=active)
+    assert score.tolist() == [[1.0, 1.0, 0.0, 0.0, 0.0]]
+
+
 def test_the_gain_is_how_much_more_likely_the_message_makes_the_expert_action():
     # pi_obs uniform over 5 actions; pi_full: action 0 has e^(ln 4) = 4 of 4 + 4 * 1 = 8
     logits_obs = torch.zeros(1, 2, 5)
@@ -107,7 +118,8 @@ def test_message_dropout_takes_the_no_message_logits_at_its_rate():
 
 
 @pytest.mark.parametrize("score,target", [("gain", dict(gate_top=0.5)),
-                                          ("conflict", dict(gate_margin=0.02))])
+                                          ("conflict", dict(gate_margin=0.02)),
+                                          ("near", dict(gate_margin=0.5))])
 def test_cloning_trains_the_student_gate_on_its_score(tiny, score, target):
     from ucmar.strategies import build_policy
     from ucmar.training.imitation import clone, collect_demonstrations

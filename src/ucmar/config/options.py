@@ -20,7 +20,7 @@ MESSAGE_INITS = ("orthogonal", "default")
 DISTANCES = ("chebyshev", "manhattan", "euclidean")
 TEACHER_TARGETS = ("binary", "soft", "action_flip", "magnitude", "kl", "advantage")
 # what the student gate learns from under imitation (ucmar.losses.imitation_gate)
-IMITATION_GATE_SCORES = ("gain", "kl", "dh", "conflict")
+IMITATION_GATE_SCORES = ("gain", "kl", "dh", "conflict", "near")
 RECURRENT_CELLS = ("gru", "lstm")
 ENCODERS = ("cnn", "mlp")
 PRECISIONS = ("fp32", "bf16")  # what the encoder runs in

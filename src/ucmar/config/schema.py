@@ -148,7 +148,9 @@ class ImitationConfig:
     # paper): null: not trained while cloning; gain: log pi_full(a*) - log pi_obs(a*) of the
     # expert's action; kl: KL(pi_full || pi_obs); dh: the paper's top-2 entropy reduction;
     # conflict: the probability that a move drawn from pi_obs collides with a neighbour's
-    # next move in the expert's joint plan (label with gate_margin: it is 0 for most steps)
+    # next move in the expert's joint plan (label with gate_margin: it is 0 for most steps);
+    # near: 1 where another agent stands one step away, the proximity rule as a target (a
+    # diagnosis: can the gate learn it), labelled with gate_margin 0.5
     gate_score: str | None = None
     gate_top: float = 0.5  # the share of informative agent-steps labelled "open"
     gate_margin: float | None = None  # instead of gate_top: label score > margin "open"

@@ -119,7 +119,7 @@ class CloningLoss(LossModule):
         z_obs: NestedKey = keys.Z_OBS
         message: NestedKey = keys.MESSAGE
         neighbour_mask: NestedKey = keys.NEIGHBOUR_MASK
-        position: NestedKey = keys.POSITION  # read by gate_score="conflict" alone
+        position: NestedKey = keys.POSITION  # read by gate_score "conflict" and "near" alone
         quantiles: NestedKey = keys.QUANTILES
         value_target: NestedKey = keys.VALUE_TARGET
         gate_prob: NestedKey = keys.GATE_PROB
@@ -233,7 +233,7 @@ class CloningLoss(LossModule):
         if self.gate_score is not None:
             neighbours = tensordict.get(k.neighbour_mask, None)
             informative = active if neighbours is None else active & neighbours.any(-1)
-            position = (tensordict.get(k.position) if self.gate_score == "conflict"
+            position = (tensordict.get(k.position) if self.gate_score in ("conflict", "near")
                         else None)
             score = gate_score(self.gate_score, logits_obs, logits_full, expert,
                                position=position, active=active)

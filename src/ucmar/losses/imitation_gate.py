@@ -13,8 +13,13 @@ policy (the paper's ``dH``, Eq. 27, which the messages that matter most often *l
   plan (``c(a) = 1`` where action ``a`` reaches the cell another agent's expert move reaches,
   or swaps cells with it). The message carries the neighbours' intentions; this says where
   acting without them runs into one.
+- ``near`` is no teacher's measurement but the one-step proximity rule as a target, 1 where
+  another active agent stands one step away (Manhattan distance 1): the rule that
+  ``gate_control near=1 near_metric=manhattan`` tests at execution, given to the student
+  gate to learn, so that whether ``G_phi(z_obs)`` can carry it is measured apart from
+  whether a score finds it.
 - :func:`gate_score` is that gain, ``KL(pi_full || pi_obs)`` (I2C's causal effect), the
-  paper's ``dH`` or the conflict risk, per agent-step.
+  paper's ``dH``, the conflict risk or ``near``, per agent-step.
 - :func:`imitation_gate_targets` labels the informative agent-steps (active, with a
   neighbour) whose score is above ``margin``, or among the ``top`` share of the minibatch's
   scores: the target ``y`` of the student gate ``g_hat = G_phi(z_obs)`` (Eq. 19, 21), which
@@ -33,6 +38,7 @@ import torch
 from ucmar.config import IMITATION_GATE_SCORES as SCORES
 from ucmar.envs.moves import MOVES
 from ucmar.losses.teacher import entropy_reduction, message_kl
+from ucmar.modules.neighbours import someone_within
 
 
 def demonstration_gain(logits_obs: torch.Tensor, logits_full: torch.Tensor,
@@ -77,11 +83,14 @@ def gate_score(score: str, logits_obs: torch.Tensor, logits_full: torch.Tensor,
                expert: torch.Tensor, *, position: torch.Tensor | None = None,
                active: torch.Tensor | None = None) -> torch.Tensor:
     """The per-agent-step score that the gate target thresholds (:data:`SCORES`);
-    ``conflict`` needs the agents' ``position`` and ``active`` mask."""
+    ``conflict`` and ``near`` need the agents' ``position`` and ``active`` mask."""
+    if score in ("conflict", "near") and (position is None or active is None):
+        raise ValueError(f"gate_score={score!r} needs position= and active=")
     if score == "conflict":
-        if position is None or active is None:
-            raise ValueError("gate_score='conflict' needs position= and active=")
         return conflict_risk(logits_obs, position, expert, active)
+    if score == "near":
+        near = someone_within(position, active, 1, "manhattan") & active
+        return near.to(logits_obs.dtype)
     if score == "gain":
         return demonstration_gain(logits_obs, logits_full, expert)
     if score == "kl":

@@ -57,6 +57,18 @@ def pairwise_distance(position: torch.Tensor, distance: str) -> torch.Tensor:
     return d_row.mul_(d_row).add_(d_col.mul_(d_col))
 
 
+def someone_within(position: torch.Tensor, active: torch.Tensor, distance: int,
+                   metric: str) -> torch.Tensor:
+    """``(*B, N)`` bool: another active agent stands within ``distance`` cells of each agent
+    by ``metric`` (:func:`pairwise_distance`; positions ``(*B, N, 2)``, ``active``
+    ``(*B, N)``)."""
+    bound = distance * distance if metric == "euclidean" else distance  # squared there
+    near = pairwise_distance(position, metric) <= bound  # (*B, N, N)
+    near &= active.unsqueeze(-2)  # the other agent is active
+    near &= ~torch.eye(near.shape[-1], dtype=torch.bool, device=near.device)
+    return near.any(-1)
+
+
 class NeighbourSelector(TensorDictModuleBase):
     """Picks each agent's communication neighbours by radius and top-k (Eq. 13-14).
 
