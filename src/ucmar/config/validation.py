@@ -83,10 +83,8 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     for path in ("algo.imitation.message_dropout", "algo.imitation.gate_top"):
         if not 0.0 <= _get(cfg, path) <= 1.0:
             bad(path, _get(cfg, path), "a number in [0, 1]")
-    margin = icfg.gate_margin
-    if margin is not None and (not isinstance(margin, int | float) or isinstance(margin, bool)
-                               or margin != margin):
-        bad("algo.imitation.gate_margin", margin, "null or a number")
+    if icfg.gate_margin is not None and not _number(icfg.gate_margin):
+        bad("algo.imitation.gate_margin", icfg.gate_margin, "null or a number")
     if episodes and icfg.gate_score is not None and cfg.comm.gate != "student":
         bad("algo.imitation.gate_score", icfg.gate_score,
             f"null with comm.gate={cfg.comm.gate!r} (only the student gate is learned from a "
@@ -98,7 +96,7 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
             "0 / null with comm.messenger='none' (there is no message)")
     for path in ("algo.imitation.beta_c", "algo.imitation.focal_gamma"):  # 0: off
         value = _get(cfg, path)
-        if not isinstance(value, int | float) or isinstance(value, bool) or not value >= 0:
+        if not _number(value) or not value >= 0:
             bad(path, value, "a number >= 0 (0: off)")
     if episodes and icfg.beta_c > 0 and (cfg.comm.gate != "student" or icfg.message_dropout
                                          or icfg.gate_score is not None):
@@ -271,6 +269,11 @@ def check_extra_sets(extra_sets, taken: list[tuple[str, int]]) -> None:
 def _integer(value, low: int) -> bool:
     """Whether ``value`` is an integer (not a bool) of at least ``low``."""
     return isinstance(value, int) and not isinstance(value, bool) and value >= low
+
+
+def _number(value) -> bool:
+    """Whether ``value`` is a real number: an int or a float, not a bool, not NaN."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and value == value
 
 
 def _count(n) -> bool:

@@ -119,7 +119,7 @@ class CloningLoss(LossModule):
         z_obs: NestedKey = keys.Z_OBS
         message: NestedKey = keys.MESSAGE
         neighbour_mask: NestedKey = keys.NEIGHBOUR_MASK
-        position: NestedKey = keys.POSITION  # read by gate_score "conflict" and "near" alone
+        position: NestedKey = keys.POSITION  # read by the gate scores "conflict" and "near"
         quantiles: NestedKey = keys.QUANTILES
         value_target: NestedKey = keys.VALUE_TARGET
         gate_prob: NestedKey = keys.GATE_PROB
@@ -233,10 +233,8 @@ class CloningLoss(LossModule):
         if self.gate_score is not None:
             neighbours = tensordict.get(k.neighbour_mask, None)
             informative = active if neighbours is None else active & neighbours.any(-1)
-            position = (tensordict.get(k.position) if self.gate_score in ("conflict", "near")
-                        else None)
             score = gate_score(self.gate_score, logits_obs, logits_full, expert,
-                               position=position, active=active)
+                               position=tensordict.get(k.position, None), active=active)
             target = imitation_gate_targets(score, informative, top=self.gate_top,
                                             margin=self.gate_margin)
             prob = gate.prob(z_obs).squeeze(-1)
