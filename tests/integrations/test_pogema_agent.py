@@ -47,7 +47,7 @@ def pogema_actions(agent, inst, on_target, collision_system):
     out = []
     while True:
         actions = agent.act(obs)
-        out.append(actions)
+        out.append(list(actions))  # a copy: POGEMA's soft collisions rewrite refused moves
         obs, _, terminated, truncated, _ = env.step(actions)
         if all(terminated) or all(truncated):
             return np.array(out)
@@ -142,6 +142,34 @@ def guided(tmp_path_factory):
     return root
 
 
+@pytest.fixture(scope="module")
+def with_history(tmp_path_factory):
+    """A tiny ucmar actor of env.observation=guided_history (the guided 7 + the agents a
+    step before)."""
+    root = tmp_path_factory.mktemp("history")
+    parts = tiny_parts("ucmar", in_channels=8)
+    with hard_gates(parts.gate):
+        torch.save(parts.actor, root / "policy.pt")
+    export_policy(parts, root / "policy.pt2")
+    return root
+
+
+@pytest.mark.parametrize("file", ["policy.pt2", "policy.pt"])
+@pytest.mark.parametrize("on_target", ["nothing", "finish"])
+def test_history_policy_takes_the_actions_of_ucmar_evaluation(with_history, file, on_target):
+    insts = [instance(seed) for seed in (4, 5)]  # reset_states between episodes
+    agent = PogemaAgent.load(with_history / file, greedy=True, on_target=on_target)
+    for inst in insts:
+        want = ucmar_actions(with_history / "policy.pt", inst, on_target, "soft",
+                             observation="guided_history")
+        got = pogema_actions(agent, inst, on_target, "soft")
+        assert got.shape == want.shape and len(got) >= 2
+        if on_target == "nothing":
+            assert np.array_equal(got, want)
+        else:  # finished agents' actions are ignored: compare the first two steps
+            assert np.array_equal(got[:2], want[:2])
+
+
 @pytest.mark.parametrize("file", ["policy.pt2", "policy.pt"])
 @pytest.mark.parametrize("on_target", ["nothing", "finish"])
 def test_guided_policy_takes_the_actions_of_ucmar_evaluation(guided, file, on_target):
@@ -181,7 +209,7 @@ def test_a_policy_of_other_channels_is_refused_saying_why(tmp_path):
     with hard_gates(parts.gate):
         torch.save(parts.actor, tmp_path / "policy.pt")
     with pytest.raises(ValueError, match="reads 5-channel observations.*POGEMA's 3.*"
-                                         "guidance channels \\(7"):
+                                         "guidance channels \\(7.*step before \\(8"):
         PogemaAgent.load(tmp_path / "policy.pt", greedy=True)
 
 

@@ -29,8 +29,9 @@ SCHEDULES = ("constant", "linear")  # ucmar.training.schedules
 # the planners behaviour cloning imitates (ucmar.envs.experts)
 EXPERTS = ("prioritised", "lacam", "pibt")
 # observation name -> channels C of its (C, S, S) view: the paper's 3 (obstacles, agents,
-# goal), or those plus 4 guidance channels (one per move; ucmar.envs.pogema)
-OBSERVATION_CHANNELS = {"pogema": 3, "guided": 7}
+# goal), those plus 4 guidance channels (one per move), or those plus where the agents
+# stood one step before (ucmar.envs.pogema)
+OBSERVATION_CHANNELS = {"pogema": 3, "guided": 7, "guided_history": 8}
 OBSERVATIONS = tuple(OBSERVATION_CHANNELS)
 LOGGER_BACKENDS = ("csv", "wandb", "tensorboard", "none")
 LOGGER_MODES = ("offline", "online", "disabled")

@@ -55,7 +55,9 @@ class EnvConfig:
     collision_system: str = "priority"
     obs_radius: int = 5
     reward: RewardConfig = field(default_factory=lambda: RewardConfig(shaping=0.1))
-    observation: str = "pogema"  # pogema (the paper's 3 channels) | guided (+4 guidance)
+    # pogema (the paper's 3 channels) | guided (+4 guidance) | guided_history (guided +1:
+    # where the agents stood one step before)
+    observation: str = "pogema"
     map_options: dict[str, Any] = field(default_factory=dict)
 
 

@@ -10,7 +10,8 @@ conversion that makes ``PettingZooWrapper`` slow.
 Keys (see :mod:`ucmar.keys`; ``B`` is the env batch, ``N`` agents, ``S = 2R+1``)::
 
     ("agents", "observation")    float32 (B, N, C, S, S)  obstacles, agents, goal
-                                 (C = 3); observation="guided" adds 4 guidance channels
+                                 (C = 3); observation="guided" adds 4 guidance channels,
+                                 "guided_history" those and the agents a step before
     ("agents", "position")       int64   (B, N, 2)        (row, col), no padding
     ("agents", "goal")           int64   (B, N, 2)
     ("agents", "active")         bool    (B, N)           on the map, acting this step
@@ -27,6 +28,9 @@ Keys (see :mod:`ucmar.keys`; ``B`` is the env batch, ``N`` agents, ``S = 2R+1``)
 Guidance (``observation="guided"``, as in DHC and DCC; not in the paper): channels 3-6
 are the 4 guidance channels of :mod:`ucmar.envs.guidance` (per move up, down, left, right:
 does it bring the agent nearer to its goal on the static map), seen through the view.
+History (``observation="guided_history"``, beyond the paper): channel 7 is the agents
+channel of the step before (1 where an agent active then stood; at an episode's first step
+the agents channel itself), so a view shows which neighbours moved, and from where.
 
 A collision is a move into a free cell that the collision system refused because of
 another agent (the cell is held or also entered, or the two agents swap); a move into a
@@ -111,6 +115,9 @@ class PogemaBatch:
         padded_h, padded_w = (np.array(self._shape) + 2 * r).tolist()
         self._obst = np.zeros((num_envs, padded_h, padded_w), dtype=np.float32)
         self._occupancy = np.zeros((num_envs, padded_h, padded_w), dtype=np.float32)
+        history = observation == "guided_history"
+        # the agents channel of the step before (observation="guided_history")
+        self._before = np.zeros_like(self._occupancy) if history else None
         self._pos = np.zeros((num_envs, n, 2), dtype=np.int64)
         self._goal = np.zeros((num_envs, n, 2), dtype=np.int64)
         self._active = np.zeros((num_envs, n), dtype=bool)
@@ -120,7 +127,7 @@ class PogemaBatch:
         self._collisions = np.zeros((num_envs, n), dtype=np.int64)
         self._bumps = np.zeros((num_envs, n), dtype=np.int64)
         self._steps = np.zeros(num_envs, dtype=np.int64)
-        guided = observation == "guided"
+        guided = observation in ("guided", "guided_history")
         self._dist = np.zeros((num_envs, n, padded_h, padded_w), dtype=np.int64) \
             if reward.shaping or guided else None
         self._guide = np.zeros((num_envs, n, padded_h, padded_w, GUIDANCE_CHANNELS),
@@ -131,6 +138,8 @@ class PogemaBatch:
         self._occupancy_windows = sliding_window_view(self._occupancy, (s, s), axis=(1, 2))
         if guided:  # (B, N, H', W', 4, S, S)
             self._guide_windows = sliding_window_view(self._guide, (s, s), axis=(2, 3))
+        if history:
+            self._before_windows = sliding_window_view(self._before, (s, s), axis=(1, 2))
 
     @property
     def observation_side(self) -> int:
@@ -138,8 +147,9 @@ class PogemaBatch:
 
     @property
     def observation_channels(self) -> int:
-        """C: 3 (obstacles, agents, goal), plus 4 guidance channels when guided."""
-        return OBSERVATION_CHANNELS["guided" if self._guide is not None else "pogema"]
+        """C: 3 (obstacles, agents, goal), plus 4 guidance channels when guided, plus the
+        agents of the step before with ``guided_history``."""
+        return OBSERVATION_CHANNELS[self.observation_kind]
 
     def set_seed(self, seed: int):
         """Restart the instance schedule from ``seed`` (episode counters back to 0)."""
@@ -174,9 +184,12 @@ class PogemaBatch:
     # ------------------------------------------------------------------ reset
     def reset(self, slots=None) -> dict[str, np.ndarray]:
         """Start a new episode in ``slots`` (all if ``None``); returns :meth:`state`."""
-        for b in range(self.num_envs) if slots is None else slots:
-            self._load(int(b))
+        slots = range(self.num_envs) if slots is None else [int(b) for b in slots]
+        for b in slots:
+            self._load(b)
         self._refresh_occupancy()
+        if self._before is not None:  # no step before the first: the agents as they stand
+            self._before[slots] = self._occupancy[slots]
         return self.state()
 
     def _load(self, b: int):
@@ -254,6 +267,8 @@ class PogemaBatch:
         else:
             team_term = on_goal.all(-1)
             agent_term = np.repeat(team_term[:, None], self.num_agents, 1)
+        if self._before is not None:
+            self._before[:] = self._occupancy  # the agents active at t-1, where they stood
         self._refresh_occupancy()
         if self.collision_system == "soft":
             # POGEMA 1.4.0's `soft` system can drop an agent from its occupancy grid after a
@@ -300,7 +315,8 @@ class PogemaBatch:
     # ------------------------------------------------------------------ views
     def observation(self) -> np.ndarray:
         """(B, N, C, S, S) float32: channels 0-2 identical to POGEMA's ``_get_agents_obs``,
-        then the 4 guidance channels when guided (C = 7)."""
+        then the 4 guidance channels when guided (C = 7), then the agents channel of the
+        step before with ``guided_history`` (C = 8)."""
         r, s = self.obs_radius, self.observation_side
         b = np.arange(self.num_envs)[:, None]
         x, y = self._pos[..., 0] - r, self._pos[..., 1] - r  # window corners, padded grid
@@ -312,7 +328,9 @@ class PogemaBatch:
         agents = np.arange(self.num_agents)[None, :]
         obs[b, agents, 2, r - d[..., 0], r - d[..., 1]] = 1.0
         if self._guide is not None:
-            obs[:, :, 3:] = self._guide_windows[b, agents, x, y]
+            obs[:, :, 3:3 + GUIDANCE_CHANNELS] = self._guide_windows[b, agents, x, y]
+        if self._before is not None:
+            obs[:, :, 3 + GUIDANCE_CHANNELS] = self._before_windows[b, x, y]
         return obs
 
     def state(self) -> dict[str, np.ndarray]:
@@ -351,12 +369,14 @@ class PogemaEnv(EnvBase):
         on_target: ``"finish"`` (an agent leaves the map on its goal) or ``"nothing"``
             (agents stay; the episode terminates when all stand on their goals).
         collision_system: POGEMA's ``"priority"``, ``"block_both"`` or ``"soft"``.
-        obs_radius: R; observations are ``(C, 2R+1, 2R+1)``, ``C`` = 3 (7 when guided).
+        obs_radius: R; observations are ``(C, 2R+1, 2R+1)``, ``C`` = 3 (7 when guided, 8
+            with ``guided_history``).
         batch_size: ``None`` for one instance, ``B`` for B independent instances, each
             reset on its own when its episode ends.
         reward: a :class:`RewardConfig` or a dict of its fields.
-        observation: ``"pogema"`` (the paper's 3 channels) or ``"guided"`` (plus the 4
-            guidance channels of the module docstring).
+        observation: ``"pogema"`` (the paper's 3 channels), ``"guided"`` (plus the 4
+            guidance channels of the module docstring) or ``"guided_history"`` (plus the
+            agents channel of the step before).
         split: ``"train"`` or ``"eval"``: disjoint seed ranges.
         **map_options: passed to the family's generator (e.g. ``density``).
 

@@ -23,7 +23,10 @@ agent's global position, which POGEMA gives only there (``global_xy``,
 A policy trained with ``env.observation=guided`` gets its 4 guidance channels
 (:mod:`ucmar.envs.guidance`: shortest-path directions on the whole static map) built from
 ``MAPF``'s ``global_obstacles`` and ``global_target_xy``, once per episode (when the map or
-the goals change).
+the goals change). A policy trained with ``env.observation=guided_history`` gets, beside
+those, the agents channel of the step before, built from the positions of the last
+:meth:`PogemaAgent.act` call (the current ones at an episode's first step, after
+:meth:`PogemaAgent.reset_states`).
 
 Two exported files load: ``policy.pt2`` (:mod:`ucmar.integrations.export`; greedy actions
 only, torch alone) and ``policy.pt`` (the pickled TorchRL actor; greedy or sampled, and
@@ -46,6 +49,7 @@ from ucmar.integrations.export import EXPORT_FILE, META_FILE
 ON_TARGET = ("nothing", "finish")
 POGEMA_CHANNELS = OBSERVATION_CHANNELS["pogema"]  # what observations_to_arrays builds
 GUIDED_CHANNELS = OBSERVATION_CHANNELS["guided"]  # those plus the guidance channels
+HISTORY_CHANNELS = OBSERVATION_CHANNELS["guided_history"]  # plus the agents a step before
 _MAPF_KEYS = ("obstacles", "agents", "global_xy", "global_target_xy")
 
 
@@ -99,6 +103,22 @@ def _mapf_views(observations, guide: _GuidanceGrids | None = None):
     d = np.clip(position - goal, -r, r)
     views[np.arange(n), r - d[:, 0], r - d[:, 1], 2] = 1.0
     return views, position, goal
+
+
+def agents_before(position: np.ndarray, before: np.ndarray, active_before: np.ndarray,
+                  radius: int) -> np.ndarray:
+    """``(N, S, S)`` float32: agent ``i``'s view, centred on ``position[i]`` ``(N, 2)``, of
+    the cells ``before`` ``(N, 2)`` where the agents active then (``active_before``
+    ``(N,)``) stood a step before: the ``guided_history`` channel of
+    :mod:`ucmar.envs.pogema`."""
+    side = 2 * radius + 1
+    n = len(position)
+    offset = before[None, :, :] - position[:, None, :] + radius  # (N, N, 2) view cells
+    seen = (offset >= 0).all(-1) & (offset < side).all(-1) & active_before[None, :]
+    out = np.zeros((n, side, side), dtype=np.float32)
+    i, j = np.nonzero(seen)
+    out[i, offset[i, j, 0], offset[i, j, 1]] = 1.0
+    return out
 
 
 class _GuidanceGrids:
@@ -156,14 +176,17 @@ class PogemaAgent:
         if on_target not in ON_TARGET:
             raise ValueError(f"on_target={on_target!r} is not valid; expected one of "
                              f"{list(ON_TARGET)}")
-        if runner.in_channels not in (POGEMA_CHANNELS, GUIDED_CHANNELS):
+        if runner.in_channels not in (POGEMA_CHANNELS, GUIDED_CHANNELS, HISTORY_CHANNELS):
             raise ValueError(
                 f"this policy reads {runner.in_channels}-channel observations; PogemaAgent "
-                f"builds POGEMA's {POGEMA_CHANNELS} (obstacles, agents, goal) or those plus "
-                f"the guidance channels ({GUIDED_CHANNELS}, env.observation=guided)")
+                f"builds POGEMA's {POGEMA_CHANNELS} (obstacles, agents, goal), those plus "
+                f"the guidance channels ({GUIDED_CHANNELS}, env.observation=guided) or those "
+                f"plus the agents a step before ({HISTORY_CHANNELS}, guided_history)")
         self._runner = runner
-        self.guided = runner.in_channels == GUIDED_CHANNELS
+        self.guided = runner.in_channels in (GUIDED_CHANNELS, HISTORY_CHANNELS)
+        self.history = runner.in_channels == HISTORY_CHANNELS
         self._guide = _GuidanceGrids() if self.guided else None
+        self._before: tuple[np.ndarray, np.ndarray] | None = None  # (position, active)
         self.greedy = greedy
         self.on_target = on_target
         self.last_gate: np.ndarray | None = None  # (N,) hard gate of the last act()
@@ -194,6 +217,12 @@ class PogemaAgent:
             active = ~(position == goal).all(-1)
         else:
             active = np.ones(len(views), dtype=bool)
+        if self.history:
+            before = self._before or (position, active)
+            views = np.concatenate(
+                [views, agents_before(position, *before, (views.shape[1] - 1) // 2)[..., None]],
+                axis=-1)
+            self._before = (position, active)
         obs = torch.from_numpy(views).permute(0, 3, 1, 2)  # (N, C, S, S), channels last
         action, gate = self._runner(obs, torch.from_numpy(position), torch.from_numpy(active))
         self.last_gate = gate
@@ -203,6 +232,7 @@ class PogemaAgent:
         """Forget the recurrent state (if any): call it before every episode."""
         self._runner.reset()
         self._guide = _GuidanceGrids() if self.guided else None
+        self._before = None
 
     def _guidance(self, observations) -> np.ndarray:
         """``(N, 4, S, S)``: the guidance channels :meth:`act` adds to POGEMA's three."""
