@@ -22,8 +22,9 @@ from ucmar.envs.pogema import PogemaBatch
 class PogemaParallelEnv(ParallelEnv):
     """A single POGEMA instance behind the PettingZoo parallel API.
 
-    Observations are float32 ``(C, 2R+1, 2R+1)`` (``C`` = 3, 7 with ``observation="guided"``); actions ``Discrete(5)``. Arguments are
-    those of :class:`ucmar.envs.PogemaEnv` (without ``batch_size``).
+    Observations are float32 ``(C, 2R+1, 2R+1)`` (``C`` = 3, 7 with
+    ``observation="guided"``, 8 with ``"guided_history"``); actions ``Discrete(5)``.
+    Arguments are those of :class:`ucmar.envs.PogemaEnv` (without ``batch_size``).
     """
 
     metadata = {"render_modes": [], "name": "ucmar_pogema_v0"}
