@@ -154,36 +154,26 @@ def with_history(tmp_path_factory):
     return root
 
 
+@pytest.mark.parametrize("observation", ["guided", "guided_history"])
 @pytest.mark.parametrize("file", ["policy.pt2", "policy.pt"])
 @pytest.mark.parametrize("on_target", ["nothing", "finish"])
-def test_history_policy_takes_the_actions_of_ucmar_evaluation(with_history, file, on_target):
-    insts = [instance(seed) for seed in (4, 5)]  # reset_states between episodes
-    agent = PogemaAgent.load(with_history / file, greedy=True, on_target=on_target)
+def test_guided_policies_take_the_actions_of_ucmar_evaluation(request, observation, file,
+                                                              on_target):
+    root = request.getfixturevalue({"guided": "guided", "guided_history": "with_history"}
+                                   [observation])
+    insts = [instance(seed) for seed in (4, 5)]  # a second episode: other map, other goals
+    agent = PogemaAgent.load(root / file, greedy=True, on_target=on_target)
     for inst in insts:
-        want = ucmar_actions(with_history / "policy.pt", inst, on_target, "soft",
-                             observation="guided_history")
-        got = pogema_actions(agent, inst, on_target, "soft")
+        # "priority": plain pogema_v0's soft rules lose agents from its occupancy grid
+        # (docs/environment.md), which ucmar's env repairs, so the two episodes could part
+        want = ucmar_actions(root / "policy.pt", inst, on_target, "priority",
+                             observation=observation)
+        got = pogema_actions(agent, inst, on_target, "priority")
         assert got.shape == want.shape and len(got) >= 2
         if on_target == "nothing":
             assert np.array_equal(got, want)
         else:  # finished agents' actions are ignored: compare the first two steps
             assert np.array_equal(got[:2], want[:2])
-
-
-@pytest.mark.parametrize("file", ["policy.pt2", "policy.pt"])
-@pytest.mark.parametrize("on_target", ["nothing", "finish"])
-def test_guided_policy_takes_the_actions_of_ucmar_evaluation(guided, file, on_target):
-    insts = [instance(seed) for seed in (4, 5)]  # a second episode: other map, other goals
-    agent = PogemaAgent.load(guided / file, greedy=True, on_target=on_target)
-    for inst in insts:
-        want = ucmar_actions(guided / "policy.pt", inst, on_target, "priority",
-                             observation="guided")
-        got = pogema_actions(agent, inst, on_target, "priority")
-        assert got.shape == want.shape and len(got) >= 2
-        if on_target == "nothing":
-            assert np.array_equal(got, want)
-        else:  # finished agents' actions are ignored: compare the first step, all active
-            assert np.array_equal(got[0], want[0])
 
 
 def test_guidance_views_from_mapf_observations_by_hand(guided):
