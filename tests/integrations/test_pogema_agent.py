@@ -131,27 +131,27 @@ def test_sampled_actions_from_policy_pt_are_reproducible_under_a_seed(exported):
     assert np.array_equal(a, b) and set(np.unique(a)) <= set(range(5))
 
 
-@pytest.fixture(scope="module")
-def guided(tmp_path_factory):
-    """A tiny ucmar actor trained on env.observation=guided (3 + 4 guidance channels)."""
-    root = tmp_path_factory.mktemp("guided")
-    parts = tiny_parts("ucmar", in_channels=7)
+def exported_tiny_actor(root, in_channels):
+    """``root`` holding ``policy.pt`` and ``policy.pt2`` of a tiny ucmar actor that reads
+    ``in_channels``-channel views."""
+    parts = tiny_parts("ucmar", in_channels=in_channels)
     with hard_gates(parts.gate):
         torch.save(parts.actor, root / "policy.pt")
     export_policy(parts, root / "policy.pt2")
     return root
+
+
+@pytest.fixture(scope="module")
+def guided(tmp_path_factory):
+    """A tiny ucmar actor trained on env.observation=guided (3 + 4 guidance channels)."""
+    return exported_tiny_actor(tmp_path_factory.mktemp("guided"), 7)
 
 
 @pytest.fixture(scope="module")
 def with_history(tmp_path_factory):
     """A tiny ucmar actor of env.observation=guided_history (the guided 7 + the agents a
     step before)."""
-    root = tmp_path_factory.mktemp("history")
-    parts = tiny_parts("ucmar", in_channels=8)
-    with hard_gates(parts.gate):
-        torch.save(parts.actor, root / "policy.pt")
-    export_policy(parts, root / "policy.pt2")
-    return root
+    return exported_tiny_actor(tmp_path_factory.mktemp("history"), 8)
 
 
 @pytest.mark.parametrize("observation", ["guided", "guided_history"])
