@@ -93,6 +93,17 @@ def write_text(path: str | Path, text: str) -> None:
     write_bytes(path, text.encode("utf-8"))
 
 
+def portable_path(path: str | Path) -> str:
+    """``path`` as a run file records it: resolved, then relative to the working directory
+    when it lies inside it (so that files committed from a checkout name no machine's
+    absolute path), else absolute."""
+    path = Path(path).resolve()
+    try:
+        return str(path.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def jsonable(value):
     """``value`` with NaN/inf as ``None``, tuples as lists, numpy/torch scalars as numbers."""
     if isinstance(value, Mapping):

@@ -109,3 +109,13 @@ def test_a_run_folder_that_cannot_be_made_exits_4_in_one_line(key, invoke, tmp_p
     assert result.code == 4, result.lines
     assert result.lines == [f"error: {key}={target} cannot be created: Not a directory"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+def test_a_portable_path_is_relative_inside_the_working_directory(tmp_path, monkeypatch):
+    inside = tmp_path / "runs" / "a" / "checkpoint.pt"
+    monkeypatch.chdir(tmp_path)
+    assert run_files.portable_path(inside) == os.path.join("runs", "a", "checkpoint.pt")
+    assert run_files.portable_path("runs/./a/../a/checkpoint.pt") == os.path.join(
+        "runs", "a", "checkpoint.pt")
+    outside = tmp_path.parent / "elsewhere.yaml"
+    assert run_files.portable_path(outside) == str(outside.resolve())

@@ -107,8 +107,8 @@ def parse_baselines(text: str | None) -> dict[str, list[Path]]:
 
 def run_settings(run) -> dict:
     """What decides a checkpoint's episodes: reused only when all of it is equal."""
-    benchmark = {**run.benchmark.describe(), "path": str(run.benchmark.path.resolve())}
-    return {"checkpoint": str(run.checkpoint.resolve()), "benchmark": benchmark,
+    benchmark = {**run.benchmark.describe(), "path": run_files.portable_path(run.benchmark.path)}
+    return {"checkpoint": run_files.portable_path(run.checkpoint), "benchmark": benchmark,
             "padded": run.benchmark_pad, "seed": run.seed, "temperature": run.temperature,
             "iteration": run.iteration}
 
