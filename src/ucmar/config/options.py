@@ -28,10 +28,18 @@ PRECISION_OPTIONS = ("auto", *PRECISIONS)  # algo.precision: auto chooses for th
 SCHEDULES = ("constant", "linear")  # ucmar.training.schedules
 # the planners behaviour cloning imitates (ucmar.envs.experts)
 EXPERTS = ("prioritised", "lacam", "pibt")
+# guided_priority's thresholds (ucmar.envs.guidance.priority_bits): one channel per
+# "steps off the goal >= k" and per "start-to-goal distance >= d", the two parts of PIBT's
+# and LaCAM's agent priority (ucmar.envs.lacam)
+PRIORITY_OFF_GOAL_STEPS = (1, 2, 4, 8, 16, 32, 64)
+PRIORITY_START_DISTANCES = tuple(range(4, 49, 4))
 # observation name -> channels C of its (C, S, S) view: the paper's 3 (obstacles, agents,
-# goal), those plus 4 guidance channels (one per move), or those plus where the agents
-# stood one step before (ucmar.envs.pogema)
-OBSERVATION_CHANNELS = {"pogema": 3, "guided": 7, "guided_history": 8}
+# goal), those plus 4 guidance channels (one per move), those plus where the agents stood
+# one step before, or the guided 7 plus the agent's own priority bits (ucmar.envs.pogema)
+OBSERVATION_CHANNELS = {
+    "pogema": 3, "guided": 7, "guided_history": 8,
+    "guided_priority": 7 + len(PRIORITY_OFF_GOAL_STEPS) + len(PRIORITY_START_DISTANCES),
+}
 OBSERVATIONS = tuple(OBSERVATION_CHANNELS)
 LOGGER_BACKENDS = ("csv", "wandb", "tensorboard", "none")
 LOGGER_MODES = ("offline", "online", "disabled")

@@ -56,7 +56,8 @@ class EnvConfig:
     obs_radius: int = 5
     reward: RewardConfig = field(default_factory=lambda: RewardConfig(shaping=0.1))
     # pogema (the paper's 3 channels) | guided (+4 guidance) | guided_history (guided +1:
-    # where the agents stood one step before)
+    # where the agents stood one step before) | guided_priority (guided + the agent's own
+    # priority bits: steps off its goal, start-to-goal distance)
     observation: str = "pogema"
     map_options: dict[str, Any] = field(default_factory=dict)
 

@@ -11,7 +11,8 @@ Keys (see :mod:`ucmar.keys`; ``B`` is the env batch, ``N`` agents, ``S = 2R+1``)
 
     ("agents", "observation")    float32 (B, N, C, S, S)  obstacles, agents, goal
                                  (C = 3); observation="guided" adds 4 guidance channels,
-                                 "guided_history" those and the agents a step before
+                                 "guided_history" those and the agents a step before,
+                                 "guided_priority" those and the priority bits
     ("agents", "position")       int64   (B, N, 2)        (row, col), no padding
     ("agents", "goal")           int64   (B, N, 2)
     ("agents", "active")         bool    (B, N)           on the map, acting this step
@@ -31,6 +32,10 @@ does it bring the agent nearer to its goal on the static map), seen through the 
 History (``observation="guided_history"``, beyond the paper): channel 7 is the agents
 channel of the step before (1 where an agent active then stood; at an episode's first step
 the agents channel itself), so a view shows which neighbours moved, and from where.
+Priority (``observation="guided_priority"``, beyond the paper): channels 7 on are the
+agent's own priority bits (:func:`ucmar.envs.guidance.priority_bits`: its steps off its
+goal and its start-to-goal distance, the two parts of PIBT's and LaCAM's priority), each a
+constant plane of its view.
 
 A collision is a move into a free cell that the collision system refused because of
 another agent (the cell is held or also entered, or the two agents swap); a move into a
@@ -61,7 +66,14 @@ from ucmar.config import (
     EnvConfig,
     RewardConfig,
 )
-from ucmar.envs.guidance import FAR, GUIDANCE_CHANNELS, goal_distances, guidance
+from ucmar.envs.guidance import (
+    FAR,
+    GUIDANCE_CHANNELS,
+    goal_distances,
+    guidance,
+    next_off_goal_steps,
+    priority_bits,
+)
 from ucmar.envs.maps import MAP_FAMILIES, MapInstance, generate
 from ucmar.envs.moves import MOVES
 
@@ -127,7 +139,12 @@ class PogemaBatch:
         self._collisions = np.zeros((num_envs, n), dtype=np.int64)
         self._bumps = np.zeros((num_envs, n), dtype=np.int64)
         self._steps = np.zeros(num_envs, dtype=np.int64)
-        guided = observation in ("guided", "guided_history")
+        # observation="guided_priority": each agent's steps off its goal and its
+        # start-to-goal distance (the parts of PIBT's priority, ucmar.envs.guidance)
+        priority = observation == "guided_priority"
+        self._off_goal = np.zeros((num_envs, n), dtype=np.int64) if priority else None
+        self._start_distance = np.zeros((num_envs, n), dtype=np.int64) if priority else None
+        guided = observation in ("guided", "guided_history", "guided_priority")
         self._dist = np.zeros((num_envs, n, padded_h, padded_w), dtype=np.int64) \
             if reward.shaping or guided else None
         self._guide = np.zeros((num_envs, n, padded_h, padded_w, GUIDANCE_CHANNELS),
@@ -223,6 +240,10 @@ class PogemaBatch:
             self._dist[b] = goal_distances(grid.obstacles, self._goal[b])
         if self._guide is not None:
             self._guide[b] = guidance(self._dist[b])
+        if self._off_goal is not None:
+            self._off_goal[b] = 0
+            agents = np.arange(self.num_agents)
+            self._start_distance[b] = self._dist[b, agents, self._pos[b, :, 0], self._pos[b, :, 1]]
 
     def _refresh_occupancy(self):
         """The agents channel: 1 where an active agent stands."""
@@ -255,6 +276,8 @@ class PogemaBatch:
         newly = on_goal & ~self._arrived
         self._arrival[newly] = np.broadcast_to(self._steps[:, None], newly.shape)[newly]
         self._arrived |= on_goal
+        if self._off_goal is not None:
+            self._off_goal = next_off_goal_steps(self._off_goal, (self._pos == self._goal).all(-1))
         reward = self._reward(pos_before, active_before, on_goal)
         self._on_goal = on_goal
 
@@ -316,7 +339,8 @@ class PogemaBatch:
     def observation(self) -> np.ndarray:
         """(B, N, C, S, S) float32: channels 0-2 identical to POGEMA's ``_get_agents_obs``,
         then the 4 guidance channels when guided (C = 7), then the agents channel of the
-        step before with ``guided_history`` (C = 8)."""
+        step before with ``guided_history`` (C = 8) or the priority bits, constant planes,
+        with ``guided_priority``."""
         r, s = self.obs_radius, self.observation_side
         b = np.arange(self.num_envs)[:, None]
         x, y = self._pos[..., 0] - r, self._pos[..., 1] - r  # window corners, padded grid
@@ -331,6 +355,9 @@ class PogemaBatch:
             obs[:, :, 3:3 + GUIDANCE_CHANNELS] = self._guide_windows[b, agents, x, y]
         if self._before is not None:
             obs[:, :, 3 + GUIDANCE_CHANNELS] = self._before_windows[b, x, y]
+        if self._off_goal is not None:
+            bits = priority_bits(self._off_goal, self._start_distance)  # (B, N, K)
+            obs[:, :, 3 + GUIDANCE_CHANNELS:] = bits[..., None, None]
         return obs
 
     def state(self) -> dict[str, np.ndarray]:
@@ -370,13 +397,14 @@ class PogemaEnv(EnvBase):
             (agents stay; the episode terminates when all stand on their goals).
         collision_system: POGEMA's ``"priority"``, ``"block_both"`` or ``"soft"``.
         obs_radius: R; observations are ``(C, 2R+1, 2R+1)``, ``C`` = 3 (7 when guided, 8
-            with ``guided_history``).
+            with ``guided_history``, 26 with ``guided_priority``).
         batch_size: ``None`` for one instance, ``B`` for B independent instances, each
             reset on its own when its episode ends.
         reward: a :class:`RewardConfig` or a dict of its fields.
         observation: ``"pogema"`` (the paper's 3 channels), ``"guided"`` (plus the 4
-            guidance channels of the module docstring) or ``"guided_history"`` (plus the
-            agents channel of the step before).
+            guidance channels of the module docstring), ``"guided_history"`` (plus the
+            agents channel of the step before) or ``"guided_priority"`` (the guided 7 plus
+            the agent's priority bits).
         split: ``"train"`` or ``"eval"``: disjoint seed ranges.
         **map_options: passed to the family's generator (e.g. ``density``).
 
