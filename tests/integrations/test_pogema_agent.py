@@ -8,11 +8,17 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
+from ucmar.config import OBSERVATION_CHANNELS
 from ucmar.envs import PogemaEnv
 from ucmar.envs.factory import with_policy_transforms
 from ucmar.envs.maps import generate
 from ucmar.integrations.export import export_policy
-from ucmar.integrations.pogema import ObservationTypeError, PogemaAgent, observations_to_arrays
+from ucmar.integrations.pogema import (
+    ObservationTypeError,
+    PogemaAgent,
+    _mapf_views,
+    observations_to_arrays,
+)
 from ucmar.modules import hard_gates
 
 from .conftest import tiny_parts
@@ -154,13 +160,21 @@ def with_history(tmp_path_factory):
     return exported_tiny_actor(tmp_path_factory.mktemp("history"), 8)
 
 
-@pytest.mark.parametrize("observation", ["guided", "guided_history"])
+@pytest.fixture(scope="module")
+def with_priority(tmp_path_factory):
+    """A tiny ucmar actor of env.observation=guided_priority (the guided 7 + the priority
+    bits)."""
+    return exported_tiny_actor(tmp_path_factory.mktemp("priority"),
+                               OBSERVATION_CHANNELS["guided_priority"])
+
+
+@pytest.mark.parametrize("observation", ["guided", "guided_history", "guided_priority"])
 @pytest.mark.parametrize("file", ["policy.pt2", "policy.pt"])
 @pytest.mark.parametrize("on_target", ["nothing", "finish"])
 def test_guided_policies_take_the_actions_of_ucmar_evaluation(request, observation, file,
                                                               on_target):
-    root = request.getfixturevalue({"guided": "guided", "guided_history": "with_history"}
-                                   [observation])
+    root = request.getfixturevalue({"guided": "guided", "guided_history": "with_history",
+                                    "guided_priority": "with_priority"}[observation])
     insts = [instance(seed) for seed in (4, 5)]  # a second episode: other map, other goals
     agent = PogemaAgent.load(root / file, greedy=True, on_target=on_target)
     for inst in insts:
@@ -174,6 +188,34 @@ def test_guided_policies_take_the_actions_of_ucmar_evaluation(request, observati
             assert np.array_equal(got, want)
         else:  # finished agents' actions are ignored: compare the first two steps
             assert np.array_equal(got[:2], want[:2])
+
+
+def test_pogema_agent_builds_the_priority_bits_of_ucmar_env(with_priority):
+    # the same instance and joint actions in ucmar's env and in pogema_v0: the priority
+    # planes PogemaAgent adds equal the env's at every step
+    inst = instance()
+    env = PogemaEnv("random", N, size=8, max_steps=T, on_target="nothing",
+                    collision_system="priority", obs_radius=R, batch_size=1, split="eval",
+                    density=0.15, observation="guided_priority")
+    env.core.fix_instances([inst])
+    plain = pogema_v0(GridConfig(**inst.to_pogema_kwargs(), obs_radius=R, on_target="nothing",
+                                 collision_system="priority", max_episode_steps=T,
+                                 observation_type="MAPF", seed=0))
+    agent = PogemaAgent.load(with_priority / "policy.pt", greedy=True)
+    agent.reset_states()
+    td, (obs, _) = env.reset(), plain.reset()
+    rng = np.random.default_rng(1)
+    first = OBSERVATION_CHANNELS["guided"]
+    for _ in range(T - 1):
+        views, position, goal = _mapf_views(obs, agent._guide)
+        planes = agent._priority_planes(position, goal, views.shape[1])  # (N, S, S, K)
+        want = td.get(keys.OBSERVATION)[0, :, first:].numpy()  # (N, K, S, S)
+        np.testing.assert_array_equal(np.moveaxis(planes, -1, 1), want)
+        actions = rng.integers(0, 5, size=N)
+        td.set(keys.ACTION, torch.from_numpy(actions)[None])
+        td = env.step(td).get("next")
+        obs, *_ = plain.step(actions.tolist())
+    assert agent._priority[0].max() >= 1  # the steps off the goal did count up
 
 
 def test_guidance_views_from_mapf_observations_by_hand(guided):

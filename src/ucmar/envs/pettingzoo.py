@@ -23,7 +23,7 @@ class PogemaParallelEnv(ParallelEnv):
     """A single POGEMA instance behind the PettingZoo parallel API.
 
     Observations are float32 ``(C, 2R+1, 2R+1)`` (``C`` = 3, 7 with
-    ``observation="guided"``, 8 with ``"guided_history"``); actions ``Discrete(5)``.
+    ``observation="guided"``, 8 with ``"guided_history"``, 26 with ``"guided_priority"``); actions ``Discrete(5)``.
     Arguments are those of :class:`ucmar.envs.PogemaEnv` (without ``batch_size``).
     """
 

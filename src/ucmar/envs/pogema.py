@@ -165,7 +165,8 @@ class PogemaBatch:
     @property
     def observation_channels(self) -> int:
         """C: 3 (obstacles, agents, goal), plus 4 guidance channels when guided, plus the
-        agents of the step before with ``guided_history``."""
+        agents of the step before with ``guided_history`` or the priority bits with
+        ``guided_priority``."""
         return OBSERVATION_CHANNELS[self.observation_kind]
 
     def set_seed(self, seed: int):

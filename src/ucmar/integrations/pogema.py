@@ -26,7 +26,10 @@ A policy trained with ``env.observation=guided`` gets its 4 guidance channels
 the goals change). A policy trained with ``env.observation=guided_history`` gets, beside
 those, the agents channel of the step before, built from the positions of the last
 :meth:`PogemaAgent.act` call (the current ones at an episode's first step, after
-:meth:`PogemaAgent.reset_states`).
+:meth:`PogemaAgent.reset_states`). A policy trained with ``env.observation=guided_priority``
+gets, beside the guided channels, its priority bits (:func:`ucmar.envs.guidance.priority_bits`):
+the steps it has been off its goal, counted over the :meth:`PogemaAgent.act` calls of the
+episode, and its start-to-goal distance, taken at the episode's first call.
 
 Two exported files load: ``policy.pt2`` (:mod:`ucmar.integrations.export`; greedy actions
 only, torch alone) and ``policy.pt`` (the pickled TorchRL actor; greedy or sampled, and
@@ -43,13 +46,14 @@ import numpy as np
 import torch
 
 from ucmar.config import OBSERVATION_CHANNELS
-from ucmar.envs.guidance import goal_distances, guidance
+from ucmar.envs.guidance import goal_distances, guidance, next_off_goal_steps, priority_bits
 from ucmar.integrations.export import EXPORT_FILE, META_FILE
 
 ON_TARGET = ("nothing", "finish")
 POGEMA_CHANNELS = OBSERVATION_CHANNELS["pogema"]  # what observations_to_arrays builds
 GUIDED_CHANNELS = OBSERVATION_CHANNELS["guided"]  # those plus the guidance channels
 HISTORY_CHANNELS = OBSERVATION_CHANNELS["guided_history"]  # plus the agents a step before
+PRIORITY_CHANNELS = OBSERVATION_CHANNELS["guided_priority"]  # the guided 7 plus priority bits
 _MAPF_KEYS = ("obstacles", "agents", "global_xy", "global_target_xy")
 
 
@@ -152,7 +156,8 @@ class _GuidanceGrids:
         return cells.view(np.float32).reshape(*cells.shape, GUIDED_CHANNELS)
 
     def _build(self, obstacles: np.ndarray, target: np.ndarray, radius: int) -> None:
-        guide = guidance(goal_distances(obstacles, target))  # (N, H, W, 4)
+        self.distances = goal_distances(obstacles, target)  # (N, H, W), padded coordinates
+        guide = guidance(self.distances)  # (N, H, W, 4)
         n, h, w = guide.shape[:3]
         grids = np.zeros((n, h, w, GUIDED_CHANNELS), dtype=np.float32)
         grids[..., 0] = obstacles
@@ -176,17 +181,22 @@ class PogemaAgent:
         if on_target not in ON_TARGET:
             raise ValueError(f"on_target={on_target!r} is not valid; expected one of "
                              f"{list(ON_TARGET)}")
-        if runner.in_channels not in (POGEMA_CHANNELS, GUIDED_CHANNELS, HISTORY_CHANNELS):
+        if runner.in_channels not in (POGEMA_CHANNELS, GUIDED_CHANNELS, HISTORY_CHANNELS,
+                                      PRIORITY_CHANNELS):
             raise ValueError(
                 f"this policy reads {runner.in_channels}-channel observations; PogemaAgent "
                 f"builds POGEMA's {POGEMA_CHANNELS} (obstacles, agents, goal), those plus "
-                f"the guidance channels ({GUIDED_CHANNELS}, env.observation=guided) or those "
-                f"plus the agents a step before ({HISTORY_CHANNELS}, guided_history)")
+                f"the guidance channels ({GUIDED_CHANNELS}, env.observation=guided), those "
+                f"plus the agents a step before ({HISTORY_CHANNELS}, guided_history) or the "
+                f"guided ones plus the priority bits ({PRIORITY_CHANNELS}, guided_priority)")
         self._runner = runner
-        self.guided = runner.in_channels in (GUIDED_CHANNELS, HISTORY_CHANNELS)
+        self.guided = runner.in_channels in (GUIDED_CHANNELS, HISTORY_CHANNELS, PRIORITY_CHANNELS)
         self.history = runner.in_channels == HISTORY_CHANNELS
+        self.priority = runner.in_channels == PRIORITY_CHANNELS
         self._guide = _GuidanceGrids() if self.guided else None
         self._before: tuple[np.ndarray, np.ndarray] | None = None  # (position, active)
+        # guided_priority: (steps off the goal, start-to-goal distance) per agent
+        self._priority: tuple[np.ndarray, np.ndarray] | None = None
         self.greedy = greedy
         self.on_target = on_target
         self.last_gate: np.ndarray | None = None  # (N,) hard gate of the last act()
@@ -223,6 +233,9 @@ class PogemaAgent:
                 [views, agents_before(position, *before, (views.shape[1] - 1) // 2)[..., None]],
                 axis=-1)
             self._before = (position, active)
+        if self.priority:
+            views = np.concatenate([views, self._priority_planes(position, goal, views.shape[1])],
+                                   axis=-1)
         obs = torch.from_numpy(views).permute(0, 3, 1, 2)  # (N, C, S, S), channels last
         action, gate = self._runner(obs, torch.from_numpy(position), torch.from_numpy(active))
         self.last_gate = gate
@@ -233,6 +246,23 @@ class PogemaAgent:
         self._runner.reset()
         self._guide = _GuidanceGrids() if self.guided else None
         self._before = None
+        self._priority = None
+
+    def _priority_planes(self, position: np.ndarray, goal: np.ndarray, side: int) -> np.ndarray:
+        """``(N, S, S, K)``: the priority bits of ``guided_priority`` as constant planes,
+        the steps off the goal advanced from the last call (0 at an episode's first)."""
+        if self._priority is None:  # the episode's first call: the agents on their starts
+            radius = (side - 1) // 2
+            agents = np.arange(len(position))
+            start = self._guide.distances[agents, position[:, 0] + radius,
+                                          position[:, 1] + radius]
+            self._priority = (np.zeros(len(position), dtype=np.int64), start)
+        else:
+            off_goal, start = self._priority
+            self._priority = (next_off_goal_steps(off_goal, (position == goal).all(-1)), start)
+        bits = priority_bits(*self._priority)  # (N, K)
+        return np.ascontiguousarray(
+            np.broadcast_to(bits[:, None, None, :], (len(bits), side, side, bits.shape[-1])))
 
     def _guidance(self, observations) -> np.ndarray:
         """``(N, 4, S, S)``: the guidance channels :meth:`act` adds to POGEMA's three."""
