@@ -28,6 +28,18 @@ def scripted(env, actions):
     return torch.stack(steps)
 
 
+def scripted_views(env, actions) -> np.ndarray:
+    """The ``(T + 1, N, C, S, S)`` views of ``env`` (unbatched) at its reset and after each
+    of the per-step joint ``actions``."""
+    td = env.reset()
+    out = [td.get(keys.OBSERVATION).numpy()]
+    for a in actions:
+        td.set(keys.ACTION, torch.tensor(a))
+        td = env.step(td).get("next")
+        out.append(td.get(keys.OBSERVATION).numpy())
+    return np.stack(out)
+
+
 @pytest.mark.parametrize("family", ["random", "mazes", "warehouse"])
 @pytest.mark.parametrize("batch_size", [None, 3])
 def test_check_env_specs(family, batch_size):

@@ -3,10 +3,8 @@ one step before, seen from where each agent stands now."""
 
 import numpy as np
 import pytest
-import torch
-from test_env import RIGHT, WAIT
+from test_env import RIGHT, WAIT, scripted_views
 
-from ucmar import keys
 from ucmar.envs import make_env
 from ucmar.envs.pogema import PogemaBatch
 from ucmar.integrations.pogema import agents_before
@@ -20,13 +18,7 @@ def views(actions, on_target="nothing", radius=1, map_str=MAP):
     """The (T + 1, N, 8, S, S) views of an episode of scripted joint actions."""
     env = make_env("file", num_agents=2, map_str=map_str, obs_radius=radius, max_steps=8,
                    observation="guided_history", on_target=on_target)
-    td = env.reset()
-    out = [td.get(keys.OBSERVATION).numpy()]
-    for a in actions:
-        td.set(keys.ACTION, torch.tensor(a))
-        td = env.step(td).get("next")
-        out.append(td.get(keys.OBSERVATION).numpy())
-    return np.stack(out)
+    return scripted_views(env, actions)
 
 
 def test_first_step_shows_the_agents_where_they_stand():

@@ -3,10 +3,8 @@ its goal and its start-to-goal distance, the two parts of PIBT's priority, as co
 planes of its own view."""
 
 import numpy as np
-import torch
-from test_env import LEFT, RIGHT, WAIT
+from test_env import LEFT, RIGHT, WAIT, scripted_views
 
-from ucmar import keys
 from ucmar.config import OBSERVATION_CHANNELS, PRIORITY_OFF_GOAL_STEPS, PRIORITY_START_DISTANCES
 from ucmar.envs import make_env
 from ucmar.envs.guidance import next_off_goal_steps, priority_bits
@@ -22,13 +20,7 @@ def views(actions, map_str=MAP):
     """The (T + 1, N, C, S, S) views of an episode of scripted joint actions."""
     env = make_env("file", num_agents=2, map_str=map_str, obs_radius=1, max_steps=16,
                    observation="guided_priority", on_target="nothing")
-    td = env.reset()
-    out = [td.get(keys.OBSERVATION).numpy()]
-    for a in actions:
-        td.set(keys.ACTION, torch.tensor(a))
-        td = env.step(td).get("next")
-        out.append(td.get(keys.OBSERVATION).numpy())
-    return np.stack(out)
+    return scripted_views(env, actions)
 
 
 def test_the_thresholds_by_hand():
