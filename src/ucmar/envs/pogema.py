@@ -273,12 +273,13 @@ class PogemaBatch:
         self._collisions += attempted & ~wall & ~moved
 
         self._steps += 1
-        on_goal = (self._pos == self._goal).all(-1) & active_before
+        at_goal = (self._pos == self._goal).all(-1)
+        on_goal = at_goal & active_before
         newly = on_goal & ~self._arrived
         self._arrival[newly] = np.broadcast_to(self._steps[:, None], newly.shape)[newly]
         self._arrived |= on_goal
         if self._off_goal is not None:
-            self._off_goal = next_off_goal_steps(self._off_goal, (self._pos == self._goal).all(-1))
+            self._off_goal = next_off_goal_steps(self._off_goal, at_goal)
         reward = self._reward(pos_before, active_before, on_goal)
         self._on_goal = on_goal
 

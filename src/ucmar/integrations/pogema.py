@@ -249,8 +249,9 @@ class PogemaAgent:
         self._priority = None
 
     def _priority_planes(self, position: np.ndarray, goal: np.ndarray, side: int) -> np.ndarray:
-        """``(N, S, S, K)``: the priority bits of ``guided_priority`` as constant planes,
-        the steps off the goal advanced from the last call (0 at an episode's first)."""
+        """``(N, S, S, K)``: the priority bits of ``guided_priority`` as constant planes (a
+        read-only broadcast view, copied by :meth:`act`'s concatenation), the steps off the
+        goal advanced from the last call (0 at an episode's first)."""
         if self._priority is None:  # the episode's first call: the agents on their starts
             radius = (side - 1) // 2
             agents = np.arange(len(position))
@@ -261,8 +262,7 @@ class PogemaAgent:
             off_goal, start = self._priority
             self._priority = (next_off_goal_steps(off_goal, (position == goal).all(-1)), start)
         bits = priority_bits(*self._priority)  # (N, K)
-        return np.ascontiguousarray(
-            np.broadcast_to(bits[:, None, None, :], (len(bits), side, side, bits.shape[-1])))
+        return np.broadcast_to(bits[:, None, None, :], (len(bits), side, side, bits.shape[-1]))
 
     def _guidance(self, observations) -> np.ndarray:
         """``(N, 4, S, S)``: the guidance channels :meth:`act` adds to POGEMA's three."""
