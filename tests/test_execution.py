@@ -1,7 +1,8 @@
 """The actor as it runs at execution (ucmar.execution): the numbers of the evaluation
 before the Execution object existed, the gate overrides' invariants (Bernoulli p=1 is all
 open, p=0 closes every gate, the draws leave the env's and the actions' streams alone, the
-rate is p), the settings restored on exit, and bad overrides refused by name."""
+rate is p), the settings restored on exit, bad overrides refused by name, and the collision
+shield: a shielded policy never bumps into a wall or an agent."""
 
 from dataclasses import replace
 
@@ -222,6 +223,22 @@ def test_bad_overrides_and_options_are_refused_by_name():
         Execution(torch.nn.Identity(), gate_override=OPEN_GATE)
     with pytest.raises(ValueError, match="temperature=0"):
         Execution(torch.nn.Identity(), temperature=0)
+    with pytest.raises(ValueError, match=r"shield='cs' is not valid.*\['none', 'pibt'\]"):
+        Execution(torch.nn.Identity(), shield="cs")
+
+
+@pytest.mark.parametrize("on_target", ["finish", "nothing"])
+def test_a_shielded_policy_never_bumps_into_an_agent_or_a_wall(on_target):
+    """Crowded ``soft`` maps: the untrained policy's own moves are refused often (blocked by
+    an agent or a wall); CS-PIBT's never are, arrived agents leaving the map included."""
+    crowded = replace(ENV, num_agents=14, size=7, collision_system="soft", on_target=on_target)
+    bumps = {}
+    for shield in ("none", "pibt"):
+        out = rollout(Execution.of(wide_policy(), shield=shield), crowded)
+        bumps[shield] = (int(out.get(("next", keys.COLLISIONS)).max()),  # counts of every step
+                         int(out.get(("next", keys.OBSTACLE_BUMPS)).max()))
+    assert min(bumps["none"]) > 0
+    assert bumps["pibt"] == (0, 0)
 
 
 def test_one_held_out_env_serves_every_method_with_the_instances_of_its_own():

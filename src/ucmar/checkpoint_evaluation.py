@@ -115,7 +115,7 @@ def _as_env_config(env) -> EnvConfig:
 
 def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = None,
                         episodes: int = 32, num_envs: int = 8, seed: int | None = None,
-                        temperature: float | None = None):
+                        temperature: float | None = None, shield: str = EvalConfig.shield):
     """Load and check everything before any evaluation work.
 
     Returns ``(checkpoint, trained config, env config to evaluate on, policy)``; raises
@@ -143,7 +143,7 @@ def load_for_evaluation(path: str | Path, env=None, *, num_agents: int | None = 
                     eval=EvalConfig(episodes=episodes, num_envs=num_envs,
                                     seed=0 if seed is None else seed,
                                     temperature=trained.eval.temperature if temperature is None
-                                    else temperature))
+                                    else temperature, shield=shield))
     validate(probe, training=False)
     if seed is not None and (not isinstance(seed, int) or seed < 0):
         raise ConfigError(f"eval.seed={seed!r} is not valid; expected an integer >= 0")
@@ -182,7 +182,8 @@ def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
                         num_agents: int | None = None, seed: int | None = None,
                         num_envs: int = 8, greedy: bool = False,
                         temperature: float | None = None, references: bool = False,
-                        out: str | Path | bool | None = None) -> dict:
+                        out: str | Path | bool | None = None,
+                        shield: str = EvalConfig.shield) -> dict:
     """Evaluate the actor of checkpoint ``path`` on held-out instances of ``env``.
 
     Args:
@@ -199,6 +200,8 @@ def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
         references: also evaluate a uniform random policy and A* on the same instances.
         out: write ``eval_episodes.csv`` and ``eval_summary.json`` there; ``True``: in
             :func:`default_out_dir`; ``None``: write nothing.
+        shield: one of ``config.SHIELDS``: ``pibt`` rewrites the policy's actions
+            (:class:`~ucmar.modules.shield.CollisionShield`; the references run unshielded).
 
     Returns:
         The summary (what ``eval_summary.json`` holds) plus ``"per_episode"``:
@@ -214,11 +217,11 @@ def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
 
     ckpt, trained, env_cfg, policy = load_for_evaluation(
         path, env, num_agents=num_agents, episodes=episodes, num_envs=num_envs, seed=seed,
-        temperature=temperature)
+        temperature=temperature, shield=shield)
     seed = trained.eval.seed if seed is None else seed
     temperature = trained.eval.temperature if temperature is None else temperature
     name = trained.comm.name
-    execution = Execution.of(policy, greedy=greedy, temperature=temperature)
+    execution = Execution.of(policy, greedy=greedy, temperature=temperature, shield=shield)
     torch.manual_seed(seed)  # sampled actions (and random gates): reproducible per call
     results = {name: evaluate_execution(execution, env_cfg, episodes=episodes,
                                         num_envs=num_envs, seed=seed)}
@@ -247,6 +250,7 @@ def evaluate_checkpoint(path: str | Path, env=None, episodes: int = 32, *,
         "eval_seed": seed,
         "greedy": greedy,
         "temperature": temperature,
+        "shield": shield,
         "eval": results[name].summary,
         "references": {k: v.summary for k, v in results.items() if k != name},
     }

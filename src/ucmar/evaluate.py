@@ -33,7 +33,7 @@ from ucmar import hydra_app
 from ucmar.checkpoint_evaluation import evaluate_checkpoint, load_for_evaluation
 from ucmar.cli import run_command
 from ucmar.compute import apply_threads
-from ucmar.config import ConfigError, EnvConfig, env_label
+from ucmar.config import ConfigError, EnvConfig, EvalConfig, env_label
 from ucmar.summary_table import print_summary_table
 
 
@@ -43,6 +43,7 @@ class EvalOptions:
     num_envs: int = 8
     greedy: bool = False
     temperature: float | None = None  # null: the checkpoint's eval.temperature
+    shield: str = EvalConfig.shield  # pibt: CS-PIBT rewrites the actions (ucmar.modules.shield)
 
 
 @dataclass
@@ -101,7 +102,7 @@ def _evaluate(c: dict) -> dict:
         c["checkpoint"], c.get("env"), c["episodes"], num_agents=c.get("num_agents"),
         seed=c["eval"]["seed"], num_envs=c["eval"]["num_envs"], greedy=c["eval"]["greedy"],
         temperature=c["eval"]["temperature"], references=c["references"],
-        out=c.get("out") or True)
+        out=c.get("out") or True, shield=c["eval"]["shield"])
 
 
 def _print(s: dict) -> None:

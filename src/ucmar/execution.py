@@ -3,7 +3,9 @@
 An :class:`Execution` holds a policy's actor and the pieces execution touches (the gate to
 harden, the recurrent core whose state the env must prime, the head whose logits a
 sampling temperature divides) and the options of one execution: ``greedy`` (the actions'
-mode, :func:`action_exploration`), ``temperature`` and a :class:`GateOverride`. Every path
+mode, :func:`action_exploration`), ``temperature``, a :class:`GateOverride` and a
+``shield`` (one of ``config.SHIELDS``: ``pibt`` rewrites the actor's actions into a
+conflict-free joint step, :class:`~ucmar.modules.shield.CollisionShield`). Every path
 that runs or saves the actor outside training goes through it: held-out evaluation
 (:mod:`ucmar.evaluation`), POGEMA-benchmark files (:mod:`ucmar.integrations.benchmark`),
 the animated episode (:mod:`ucmar.integrations.run_outputs`), the exported ``policy.pt`` and
@@ -19,7 +21,8 @@ RNG comes back on exit) and ``torch.manual_seed(seed)`` when a seed is given,
 ``torch.no_grad``, :func:`~ucmar.modules.gates.hard_gates` (the student gate thresholded at
 its execution threshold, Eq. 21-22), :func:`~ucmar.modules.heads.sampling_temperature`,
 ``set_exploration_type`` (``DETERMINISTIC`` for greedy actions, ``RANDOM`` for sampled
-ones) and the gate override.
+ones) and the gate override; with a shield it yields the actor followed by a fresh
+:class:`~ucmar.modules.shield.CollisionShield` (a ``TensorDictSequential``).
 
 Gate override (:class:`GateOverride`): what the fused gate is, everything else unchanged.
 
@@ -55,15 +58,17 @@ from dataclasses import dataclass, replace
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
-from ucmar.config import DISTANCES
+from ucmar.config import DISTANCES, SHIELDS, EvalConfig
 from ucmar.envs.factory import with_policy_transforms
 from ucmar.masking import active_mask
 from ucmar.modules.gates import hard_gates
 from ucmar.modules.heads import sampling_temperature
 from ucmar.modules.neighbours import someone_within
+from ucmar.modules.shield import CollisionShield
 
 GATE_OVERRIDES = ("own", "bernoulli", "open", "near")
 
@@ -184,6 +189,8 @@ class Execution:
         greedy: the actions' mode (``DETERMINISTIC``) rather than samples (``RANDOM``).
         temperature: actions sampled from ``softmax(logits / temperature)``, > 0.
         gate_override: the executed gate (:class:`GateOverride`); not ``own`` needs a gate.
+        shield: one of ``config.SHIELDS``; ``pibt`` rewrites the actions (the module
+            docstring).
     """
 
     actor: object
@@ -193,8 +200,12 @@ class Execution:
     greedy: bool = False
     temperature: float = 1.0
     gate_override: GateOverride = OWN_GATE
+    shield: str = EvalConfig.shield
 
     def __post_init__(self) -> None:
+        if self.shield not in SHIELDS:
+            raise ValueError(f"shield={self.shield!r} is not valid; expected one of "
+                             f"{list(SHIELDS)}")
         t = self.temperature
         if isinstance(t, bool) or not isinstance(t, int | float) or not t > 0:
             raise ValueError(f"temperature={t!r} is not valid; expected a number > 0")
@@ -214,7 +225,7 @@ class Execution:
 
     def with_options(self, **changes) -> Execution:
         """The same policy with other options (``greedy``, ``temperature``,
-        ``gate_override``)."""
+        ``gate_override``, ``shield``)."""
         return replace(self, **changes)
 
     @property
@@ -242,4 +253,7 @@ class Execution:
             if self.gate_override.mode != "own":
                 handle = self.gate.register_forward_hook(_OverrideHook(self.gate_override))
                 stack.callback(handle.remove)
-            yield self.actor
+            if self.shield == "pibt":
+                yield TensorDictSequential(self.actor, CollisionShield())
+            else:
+                yield self.actor

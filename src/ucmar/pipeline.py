@@ -78,7 +78,8 @@ def evaluate_run(policy, cfg) -> dict[str, EvalResult]:
     ev = cfg.eval
     held_out = {"episodes": ev.episodes, "num_envs": ev.num_envs, "seed": ev.seed,
                 "env": evaluation_env(cfg.env, episodes=ev.episodes, num_envs=ev.num_envs)}
-    execution = Execution.of(policy, greedy=ev.greedy, temperature=ev.temperature)
+    execution = Execution.of(policy, greedy=ev.greedy, temperature=ev.temperature,
+                             shield=ev.shield)
     results = {cfg.comm.name: evaluate_execution(execution, cfg.env, **held_out,
                                                  progress=cfg.logger.progress)}
     if ev.references:

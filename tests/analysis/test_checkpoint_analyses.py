@@ -4,6 +4,7 @@ table, numbers that follow from the setting (a gate at threshold 0 is always ope
 never; a policy without messages loses nothing when its gates are held shut), and bad
 input refused in one line before any work."""
 
+import csv
 
 import pytest
 import torch
@@ -134,15 +135,22 @@ def test_message_path_init_ratio_is_one_with_straight_through(capsys):
 def test_planner_reference_solves_a_two_agent_map(tmp_path, capsys):
     from ucmar.integrations.benchmark_files import write_benchmark_files
 
-    experiment = write_benchmark_files(tmp_path / "bench", maps=1, agents=(2,))
-    planner_reference.main([f"files={experiment}", "experts=prioritised,pibt", "attempts=1"])
+    experiment = write_benchmark_files(tmp_path / "bench", maps=2, agents=(2,))
+    planner_reference.main([f"files={experiment}", "experts=prioritised,pibt", "attempts=1",
+                            "maps=1", f"out={tmp_path / 'planners'}"])
     lines = capsys.readouterr().out.splitlines()
+    for expert in ("prioritised", "pibt"):  # one row per instance, the policy the expert
+        with open(tmp_path / "planners" / expert / "benchmark_results.csv") as f:
+            rows = list(csv.DictReader(f))
+        assert [(r["policy"], r["num_agents"], r["CSR"], r["refused"]) for r in rows] == [
+            (expert, "2", "1.0", "0")]
     assert lines[0].split() == ["file", "expert", "N", "maps", *planner_reference.METRICS]
     for line, expert in zip(lines[1:3], ("prioritised", "pibt")):
         cells = line.split()
         assert cells[1:4] == [expert, "2", "1"]
         assert cells[4] == "1.000" and cells[5] == "1.000" and cells[-1] == "0.0"  # solved
     assert lines[3].startswith("protocol: on_target=")
+    assert lines[4].startswith("written to ")
     with pytest.raises(SystemExit):
         planner_reference.main([f"files={tmp_path}/missing.yaml"])
     assert "does not exist" in capsys.readouterr().err

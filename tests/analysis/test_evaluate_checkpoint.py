@@ -124,3 +124,19 @@ def test_a_near_zero_temperature_samples_the_greedy_actions(tiny_run):
     for metric in ("sum_of_costs", "collisions", "success_rate"):
         assert cold["per_episode"]["ucmar"][metric] == greedy["per_episode"]["ucmar"][metric]
     assert warm["per_episode"]["ucmar"] != greedy["per_episode"]["ucmar"]
+
+
+def test_the_shield_is_recorded_refused_by_name_and_leaves_no_collision(tiny_run, tmp_path):
+    ckpt = tiny_run / "checkpoint.pt"
+    soft = {**load_checkpoint(ckpt)["config"]["env"], "collision_system": "soft"}
+    shielded = evaluate_checkpoint(ckpt, soft, 4, num_envs=2, seed=1, shield="pibt",
+                                   out=tmp_path / "shielded")
+    assert shielded["shield"] == "pibt"
+    assert json.loads((tmp_path / "shielded" / "eval_summary.json").read_text())["shield"] == "pibt"
+    assert set(shielded["per_episode"]["ucmar"]["collisions"]) == {0.0}
+    out = tmp_path / "refused"
+    with pytest.raises(ConfigError, match=r"eval.shield='cs' is not valid.*\['none', 'pibt'\]"):
+        evaluate_checkpoint(ckpt, soft, 4, num_envs=2, shield="cs", out=out)
+    with pytest.raises(ConfigError, match=r"collision_system='priority'; expected 'none'"):
+        evaluate_checkpoint(ckpt, None, 4, num_envs=2, shield="pibt", out=out)  # its own env
+    assert not out.exists()

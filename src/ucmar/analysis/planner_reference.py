@@ -16,20 +16,27 @@ policies' local views. A plan the env does not carry out move for move is counte
         --family benchmark_mazes --agents 8 16 24 32 48 64
     python -m ucmar.analysis.planner_reference files=bench/random/experiment.yaml \\
         files=bench/mazes/experiment.yaml [experts=prioritised,lacam,pibt] [agents=8,16] \\
-        [maps=8] [attempts=10]
+        [maps=8] [attempts=10] [out=DIR]
+
+``out=DIR`` also writes every instance's row to ``DIR/<expert>/benchmark_results.csv``
+(``policy`` the expert; the columns of ``python -m ucmar.evaluate benchmark=...``'s file
+that a planner has, and ``seconds`` and ``refused``), so that
+``ucmar.analysis.benchmark_comparison`` can pair a policy with a planner map by map.
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
+from ucmar import run_files
 from ucmar.analysis.cli import check_choices, csv_list, int_list, parse_args, plain_parser
 from ucmar.config import EXPERTS
 from ucmar.envs.experts import plan_expert
 from ucmar.envs.pogema import PogemaBatch
-from ucmar.integrations.benchmark import benchmark_instances, load_benchmark
+from ucmar.integrations.benchmark import BENCHMARK_CSV, benchmark_instances, load_benchmark
 from ucmar.metrics import pogema_metrics
 
 NAME = "planner_reference"
@@ -71,6 +78,8 @@ def main(argv=None) -> None:
     parser.add_argument("--maps", type=int, default=None, help="the first MAPS maps only")
     parser.add_argument("--attempts", type=int, default=10,
                         help="orders / searches / rollouts per instance (algo.imitation.attempts)")
+    parser.add_argument("--out", default=None,
+                        help="a folder: every instance's row in <out>/<expert>/benchmark_results.csv")
     args = parse_args(parser, argv)
     try:
         check_choices("experts", args.experts, EXPERTS)
@@ -81,19 +90,30 @@ def main(argv=None) -> None:
     start = time.perf_counter()
     print(f"{'file':28s} {'expert':11s} {'N':>3s} {'maps':>4s} "
           + " ".join(f"{m:>8s}" for m in METRICS))
+    instance_rows: dict[str, list[dict]] = {expert: [] for expert in args.experts}
     for path in args.benchmarks:
         spec = specs[path]
         items = benchmark_instances(spec)
         for n in spec.num_agents:
             for expert in args.experts:
-                rows = [play(item, spec, expert, args.attempts)
-                        for item in items if item.num_agents == n]
+                played = [(item, play(item, spec, expert, args.attempts))
+                          for item in items if item.num_agents == n]
+                rows = [r for _, r in played]
+                instance_rows[expert] += [
+                    {"policy": expert, "map_name": item.map_name, "num_agents": n,
+                     "seed": item.seed, **{k: r[k] for k in METRICS}} for item, r in played]
                 mean = {k: float(np.mean([r[k] for r in rows])) for k in METRICS}
                 print(f"{path[-28:]:28s} {expert:11s} {n:3d} {len(rows):4d} "
                       + " ".join(f"{mean[k]:8.3f}" if k in ("CSR", "ISR", "seconds")
                                  else f"{mean[k]:8.1f}" for k in METRICS), flush=True)
     print(f"protocol: on_target={spec.on_target}, {spec.collision_system}, "
           f"{spec.max_episode_steps} steps; {time.perf_counter() - start:.0f} s in all")
+    if args.out is not None:
+        for expert, rows in instance_rows.items():
+            folder = Path(args.out) / expert
+            folder.mkdir(parents=True, exist_ok=True)
+            run_files.write_csv(folder / BENCHMARK_CSV, rows)
+        print(f"written to {args.out}")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ eval:
   seed: null         # null: the checkpoint's eval.seed (the instances of its results.json)
   num_envs: 8
   greedy: false
+  # shield: none    # pibt: CS-PIBT rewrites the checkpoint's actions, centralised (beyond the paper)
 
 # write nothing but the results: no outputs/ folder, no .hydra/, no log file
 hydra:

@@ -48,6 +48,7 @@ from ucmar.config.options import (
     PRIORITY_START_DISTANCES,
     RECURRENT_CELLS,
     SCHEDULES,
+    SHIELDS,
     TEACHER_TARGETS,
 )
 from ucmar.config.presets import CONF_DIR, comm_preset, env_preset
@@ -70,6 +71,7 @@ from ucmar.config.validation import (
     check_horizon,
     check_seeds_threads_and_finite,
     check_sequences,
+    check_shield,
     planned_iterations,
     sequence_length,
     validate,
@@ -99,6 +101,7 @@ __all__ = [
     "PRIORITY_START_DISTANCES",
     "RECURRENT_CELLS",
     "SCHEDULES",
+    "SHIELDS",
     "TEACHER_TARGETS",
     "AlgoConfig",
     "CommConfig",
@@ -116,6 +119,7 @@ __all__ = [
     "check_horizon",
     "check_seeds_threads_and_finite",
     "check_sequences",
+    "check_shield",
     "comm_preset",
     "env_label",
     "env_name",

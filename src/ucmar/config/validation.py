@@ -22,6 +22,16 @@ class ConfigError(BadInputError):
     """A configuration value is out of range or not one of the valid choices."""
 
 
+def check_shield(shield: str, collision_system: str) -> None:
+    """Refuse ``eval.shield=pibt`` under a collision system other than ``soft``: the shield
+    moves agents into cells their occupants leave, which ``priority`` and ``block_both``
+    refuse."""
+    if shield == "pibt" and collision_system != "soft":
+        raise ConfigError(f"eval.shield={shield!r} is not valid with collision_system="
+                          f"{collision_system!r}; expected 'none' (the shield's moves follow "
+                          "agents into the cells they leave: soft only)")
+
+
 def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfig:
     """Check ranges and choices; raise :class:`ConfigError` naming the first bad value.
 
@@ -79,6 +89,7 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if episodes and expert != "prioritised" and cfg.env.collision_system != "soft":
         bad("algo.imitation.expert", expert, "'prioritised' with env.collision_system="
             f"{cfg.env.collision_system!r} (lacam and pibt plan following moves: soft only)")
+    check_shield(cfg.eval.shield, cfg.env.collision_system)
     icfg = cfg.algo.imitation
     for path in ("algo.imitation.message_dropout", "algo.imitation.gate_top"):
         if not 0.0 <= _get(cfg, path) <= 1.0:

@@ -270,13 +270,15 @@ def rollout_pogema_metrics(rollout, on_target: str) -> list[dict]:
 class PolicyToRun:
     """A TensorDict policy and what it needs: the gate to harden, a recurrent core, the
     policy head whose logits a sampling temperature divides, and the executed gate
-    (a :class:`~ucmar.execution.GateOverride`; None: the policy's own gate)."""
+    (a :class:`~ucmar.execution.GateOverride`; None: the policy's own gate) and the
+    shield that rewrites its actions (one of ``config.SHIELDS``)."""
 
     module: object
     hard_gate: object = None
     core: object = None
     head: object = None
     gate_override: object = None
+    shield: str = EvalConfig.shield
 
     def execution(self, greedy: bool, temperature: float):
         """The :class:`~ucmar.execution.Execution` that runs this policy."""
@@ -284,7 +286,7 @@ class PolicyToRun:
 
         return Execution(self.module, gate=self.hard_gate, core=self.core, head=self.head,
                          greedy=greedy, temperature=temperature,
-                         gate_override=self.gate_override or OWN_GATE)
+                         gate_override=self.gate_override or OWN_GATE, shield=self.shield)
 
 
 def run_benchmark(policies: dict[str, PolicyToRun], spec: BenchmarkSpec, obs_radius: int, *,
@@ -423,7 +425,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
                        references: bool = False, num_envs: int = 8, greedy: bool = False,
                        seed: int | None = None, out: str | Path | None = None,
                        pad: bool = False, temperature: float | None = None,
-                       published: str | None = None) -> dict:
+                       published: str | None = None, shield: str = EvalConfig.shield) -> dict:
     """Run a checkpoint's actor (and optionally A* and uniform random) on a benchmark file.
 
     ``load`` is :func:`ucmar.checkpoint_evaluation.load_for_evaluation` (passed in, so that this module
@@ -432,9 +434,10 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
     ``out`` (default ``<checkpoint's folder>/benchmark/<file stem>/``; ``published``: a set
     of :data:`~ucmar.integrations.published.PUBLISHED` drawn dashed in the figure); returns
     the summary with ``"rows"`` and ``"out"``. ``temperature`` ``None``: the checkpoint's
-    ``eval.temperature``.
+    ``eval.temperature``. ``shield``: what rewrites the checkpoint's actions (``pibt``:
+    :class:`~ucmar.modules.shield.CollisionShield`; the references run unshielded).
     """
-    from ucmar.config import ConfigError
+    from ucmar.config import ConfigError, check_shield
     from ucmar.evaluation import AStarPolicy, UniformRandomPolicy
     from ucmar.integrations.benchmark_figure import check_published
 
@@ -444,7 +447,9 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
         raise ConfigError(str(exc)) from exc
 
     spec = load_benchmark(path, agents, maps)
-    ckpt, trained, _, policy = load(checkpoint, None, num_envs=num_envs, temperature=temperature)
+    check_shield(shield, spec.collision_system)
+    ckpt, trained, _, policy = load(checkpoint, None, num_envs=num_envs, temperature=temperature,
+                                    shield=shield)
     radius = trained.env.obs_radius
     if spec.obs_radius is not None and spec.obs_radius != radius:
         raise BenchmarkFileError(
@@ -454,7 +459,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
     temperature = trained.eval.temperature if temperature is None else temperature
     name = trained.comm.name
     policies = {name: PolicyToRun(policy.actor, policy.parts.gate, policy.parts.core,
-                                  policy.parts.head)}
+                                  policy.parts.head, shield=shield)}
     if references:
         policies["uniform_random"] = PolicyToRun(UniformRandomPolicy())
         policies["astar"] = PolicyToRun(AStarPolicy(radius, seed=seed))
@@ -469,7 +474,8 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
     meta = {"checkpoint": str(checkpoint), "strategy": name,
             "iteration": ckpt.get("iteration"), "benchmark": spec.describe(),
             "trained_env": asdict(trained.env), "protocol": _protocol(eval_env),
-            "greedy": greedy, "temperature": temperature, "eval_seed": seed, "padded": pad}
+            "greedy": greedy, "temperature": temperature, "shield": shield, "eval_seed": seed,
+            "padded": pad}
     write_outputs(out, rows, summary, meta, published=published)
     return {**meta, "summary": summary, "rows": rows, "out": str(out)}
 
@@ -495,7 +501,8 @@ def main(c: dict, load) -> float:
                                seed=c["eval"]["seed"], out=c.get("out"),
                                pad=bool(c.get("benchmark_pad", False)),
                                temperature=c["eval"]["temperature"],
-                               published=c.get("benchmark_published"))
+                               published=c.get("benchmark_published"),
+                               shield=c["eval"]["shield"])
     except (BenchmarkFileError, ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)

@@ -1,0 +1,129 @@
+"""A collision shield for a learned policy: PIBT over the policy's own preferences.
+
+CS-PIBT (Veerapaneni, Wang, Ren, Andreychuk, Li & Sycara 2024, "Improving learnt local
+MAPF policies with heuristic search", ICAPS) runs one step of PIBT (Okumura et al.; see
+:mod:`ucmar.envs.lacam`) in which each agent ranks its five actions by its policy rather
+than by the distance to its goal: first the action the policy chose (sampled or greedy),
+then the others in decreasing probability. Agents are taken in decreasing priority; an
+agent takes the first cell of its ranking that is free (not a wall, not taken for the next
+step, not a swap with the agent standing there); an agent standing on that cell inherits
+the priority and must move first, recursively, and if it cannot move anywhere its pusher
+tries its next cell (backtracking). The joint step it returns never makes two agents share
+a cell nor swap cells, the two conflicts POGEMA's ``soft`` rules refuse; moving into a cell
+its occupant leaves (following, rotating along a cycle of three or more) is allowed, as
+``soft`` allows it. Where the policy's own actions already contain neither conflict, they
+come back unchanged.
+
+Priorities are PIBT's: an agent's grows by one at each step it stands off its goal and
+drops back to its fractional part on it (arrived agents yield); the fractional part, fixed
+at an episode's first step, orders agents by their start-to-goal Manhattan distance
+(farther first).
+
+What it reads is local to each agent but for the inheritance: its own position, goal and
+the walls around it (from its own view), and, for the agents it pushes, theirs. The
+recursion may run along a chain of agents, so one call is centralised over the instance:
+a shield at execution, beyond the paper and beyond the POGEMA benchmark's decentralised
+rows (``eval.shield``).
+
+numpy and the standard library only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ucmar.envs.moves import ACTION_STEPS
+
+__all__ = ["action_preferences", "initial_priorities", "next_priorities", "shield_actions"]
+
+
+def action_preferences(chosen: np.ndarray, logits: np.ndarray) -> np.ndarray:
+    """``(..., 5)`` int64: each agent's actions ranked, the one it chose (``chosen``,
+    ``(...)``) first, then the others by decreasing logit (ties: the lower action)."""
+    chosen = np.asarray(chosen, dtype=np.int64)
+    logits = np.asarray(logits, dtype=np.float64)
+    score = np.where(np.arange(logits.shape[-1]) == chosen[..., None], np.inf, logits)
+    return np.argsort(-score, axis=-1, kind="stable")
+
+
+def initial_priorities(positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """``(B, N)`` float64 in [0, 1): the start-to-goal Manhattan distance over one plus the
+    largest of its instance (the farther, the higher)."""
+    distance = np.abs(np.asarray(positions) - np.asarray(goals)).sum(-1).astype(np.float64)
+    return distance / (distance.max(-1, keepdims=True) + 1.0)
+
+
+def next_priorities(priorities: np.ndarray, positions: np.ndarray,
+                    goals: np.ndarray) -> np.ndarray:
+    """PIBT's dynamic priorities: +1 for an agent off its goal, back to the fractional part
+    on it."""
+    on_goal = (np.asarray(positions) == np.asarray(goals)).all(-1)
+    return np.where(on_goal, priorities - np.floor(priorities), priorities + 1.0)
+
+
+def shield_actions(positions: np.ndarray, active: np.ndarray, walls: np.ndarray,
+                   preferences: np.ndarray, priorities: np.ndarray) -> np.ndarray:
+    """One shielded joint step of every instance.
+
+    Args:
+        positions: ``(B, N, 2)`` ``(row, col)`` of every agent.
+        active: ``(B, N)`` bool; an inactive agent occupies nothing and waits.
+        walls: ``(B, N, 5)`` bool, True where action ``a`` would take the agent into a wall
+            or off the map (action 0, waiting, is never one).
+        preferences: ``(B, N, 5)`` each agent's actions, most preferred first
+            (:func:`action_preferences`).
+        priorities: ``(B, N)`` higher first (:func:`next_priorities`).
+
+    Returns:
+        ``(B, N)`` int64 actions with no vertex and no swap conflict among active agents.
+    """
+    positions = np.asarray(positions, dtype=np.int64)
+    b, n = positions.shape[:2]
+    actions = np.zeros((b, n), dtype=np.int64)
+    for e in range(b):
+        actions[e] = _shield_one(positions[e], np.asarray(active[e], dtype=bool),
+                                 np.asarray(walls[e], dtype=bool),
+                                 np.asarray(preferences[e]), np.asarray(priorities[e]))
+    return actions
+
+
+def _shield_one(positions, active, walls, preferences, priorities) -> np.ndarray:
+    cells = [(int(r), int(c)) for r, c in positions]
+    agents = [i for i in range(len(cells)) if active[i]]
+    occupant = {cells[i]: i for i in agents}  # cell -> the agent standing on it now
+    taken: dict[tuple[int, int], int] = {}  # cell -> the agent that stands on it next
+    chosen: dict[int, int] = {}  # agent -> its action
+    options = [[int(a) for a in preferences[i] if not walls[i, a]] for i in range(len(cells))]
+
+    def push(i: int) -> bool:
+        """Give agent ``i`` its first free option (PIBT's recursive call); False if it
+        must stay where it is (it then stays; its pusher tries its next cell)."""
+        v = cells[i]
+        for a in options[i]:
+            dr, dc = ACTION_STEPS[a]
+            u = (v[0] + dr, v[1] + dc)
+            if u in taken:
+                continue
+            k = occupant.get(u, -1)
+            if k != -1 and k != i and k in chosen and taken_cell(k) == v:
+                continue  # k comes to i's cell: a swap
+            taken[u], chosen[i] = i, a
+            if u == v or k == -1 or k in chosen:
+                return True
+            if push(k):
+                return True
+            # k could not move and stays on u (push wrote it there): try the next option
+        taken[v], chosen[i] = i, 0
+        return False
+
+    def taken_cell(k: int) -> tuple[int, int]:
+        dr, dc = ACTION_STEPS[chosen[k]]
+        return cells[k][0] + dr, cells[k][1] + dc
+
+    for i in sorted(agents, key=lambda j: -priorities[j]):
+        if i not in chosen:
+            push(i)
+    out = np.zeros(len(cells), dtype=np.int64)
+    for i, a in chosen.items():
+        out[i] = a
+    return out

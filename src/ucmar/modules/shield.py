@@ -1,0 +1,81 @@
+"""The collision shield at execution as a TensorDict module (``eval.shield=pibt``)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+
+from ucmar import keys
+from ucmar.envs.collision_shield import (
+    action_preferences,
+    initial_priorities,
+    next_priorities,
+    shield_actions,
+)
+from ucmar.envs.moves import ACTION_STEPS
+
+OBSTACLE_CHANNEL = 0  # the walls channel of every observation (ucmar.envs.pogema)
+
+
+class CollisionShield(TensorDictModuleBase):
+    """Rewrites the actor's actions into a joint step with no vertex and no swap conflict:
+    CS-PIBT (:mod:`ucmar.envs.collision_shield`), each agent's actions ranked by its policy
+    (the chosen action first, then by logit), PIBT's priorities carried from step to step.
+
+    Beyond the paper: the shield runs after the actor, on every agent of an instance at
+    once (centralised at execution); the actor, its gate and its messages are unchanged.
+    Its state, the priorities, restarts where ``step_count`` is 0 (an episode's first
+    step); :meth:`reset` forgets it.
+
+    Keys:
+        in: ``action`` ``(*B, N)``, ``logits`` ``(*B, N, 5)``, ``position`` and ``goal``
+            ``(*B, N, 2)``, ``active`` ``(*B, N)``, ``observation`` ``(*B, N, C, S, S)``
+            (its walls channel around the agent), ``step_count`` ``(*B, 1)``.
+        out: ``action`` ``(*B, N)``.
+    """
+
+    def __init__(self, *, in_keys: Sequence[NestedKey] = (
+            keys.ACTION, keys.LOGITS, keys.POSITION, keys.GOAL, keys.ACTIVE,
+            keys.OBSERVATION, keys.STEP_COUNT),
+            out_keys: Sequence[NestedKey] = (keys.ACTION,)) -> None:
+        super().__init__()
+        self.in_keys = list(in_keys)
+        self.out_keys = list(out_keys)
+        self._priorities: np.ndarray | None = None
+        self._fractions: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._priorities = self._fractions = None
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action, logits, position, goal, active, observation, steps = (
+            tensordict.get(k) for k in self.in_keys)
+        shape = action.shape  # (*B, N)
+        n = shape[-1]
+        position = position.reshape(-1, n, 2).numpy()
+        goal = goal.reshape(-1, n, 2).numpy()
+        first = (steps.reshape(-1).numpy() == 0)
+        if self._priorities is None or self._priorities.shape != position.shape[:2]:
+            self._fractions = initial_priorities(position, goal)
+            self._priorities = self._fractions.copy()
+        elif first.any():
+            self._fractions[first] = initial_priorities(position[first], goal[first])
+            self._priorities[first] = self._fractions[first]
+        self._priorities = next_priorities(self._priorities, position, goal)
+        view = observation.reshape(-1, n, *observation.shape[-3:])
+        r = view.shape[-1] // 2
+        walls = np.stack([view[..., OBSTACLE_CHANNEL, r + dr, r + dc].numpy() > 0.5
+                          for dr, dc in ACTION_STEPS], -1)
+        walls[..., 0] = False
+        preferences = action_preferences(action.reshape(-1, n).numpy(),
+                                         logits.reshape(-1, n, logits.shape[-1]).float().numpy())
+        shielded = shield_actions(position, active.reshape(-1, n).numpy(), walls, preferences,
+                                  self._priorities)
+        tensordict.set(self.out_keys[0],
+                       torch.from_numpy(shielded).reshape(shape).to(action.dtype))
+        return tensordict
