@@ -17,6 +17,8 @@ Each episode is split by ``time.perf_counter`` into
 - ``obs+guidance``: ``PogemaAgent.act`` minus the policy call inside it (the conversion of
   the MAPF dicts, the guidance channels, the actions back to a list);
 - ``forward``: the policy call (``PogemaAgent``'s runner: the program or the actor);
+- ``shield``: with ``--shield pibt``, the collision shield's call (``PogemaAgent.shielded``;
+  ``policy.pt`` only), which ``obs+guidance`` then leaves out;
 
 ``total`` is the whole episode (the three and the loop), ``CPU`` its ``time.thread_time``:
 on a shared machine the wall clock counts the time other processes held the core. Each
@@ -26,6 +28,7 @@ column is the median over ``--episodes`` episodes (map seeds ``--first-seed`` on
     python benchmarks/inference_time.py                    # untrained preset, .pt and .pt2
     python benchmarks/inference_time.py --checkpoint runs/RUN/checkpoint.pt   # exported now
     python benchmarks/inference_time.py --policy runs/RUN/policy.pt2           # the file as is
+    python benchmarks/inference_time.py --checkpoint runs/RUN/checkpoint.pt --files pt --shield pibt
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from pathlib import Path
 import torch
 from pogema import GridConfig, pogema_v0
 
+from ucmar.config import SHIELDS, EvalConfig
 from ucmar.envs.maps import generate
 from ucmar.integrations.benchmark_files import PROTOCOL
 from ucmar.integrations.export import export_policy
@@ -47,22 +51,23 @@ from ucmar.integrations.pogema import PogemaAgent
 from ucmar.integrations.run_outputs import export_actor
 
 PRESET = "+experiment=pogema_benchmark_random"
-COLUMNS = ("pogema", "obs+guidance", "forward", "total", "CPU")
+COLUMNS = ("pogema", "obs+guidance", "forward", "shield", "total", "CPU")
 
 
-class TimedRunner:
-    """``PogemaAgent``'s runner with the seconds of its calls added up (``seconds``)."""
+class Timed:
+    """A callable (``PogemaAgent``'s runner, or its shield) with the seconds of its calls
+    added up (``seconds``)."""
 
-    def __init__(self, runner):
-        self.runner = runner
+    def __init__(self, call):
+        self.call = call
         self.seconds = 0.0
 
     def __getattr__(self, name):
-        return getattr(self.runner, name)
+        return getattr(self.call, name)
 
     def __call__(self, *args):
         start = time.perf_counter()
-        out = self.runner(*args)
+        out = self.call(*args)
         self.seconds += time.perf_counter() - start
         return out
 
@@ -88,13 +93,14 @@ def preset_policy(checkpoint: str | None):
                     f"d={cfg.model.hidden}, {in_channels}x{side}x{side} views)")
 
 
-def episode(agent: PogemaAgent, timed: TimedRunner, seed: int, agents: int, steps: int,
-            obs_radius: int) -> dict:
+def episode(agent: PogemaAgent, timed: Timed, shield: Timed, seed: int, agents: int,
+            steps: int, obs_radius: int) -> dict:
     """One episode on the ``benchmark_random`` map of ``seed``; seconds by part."""
     inst = generate("benchmark_random", agents, seed=seed)
     protocol = {**PROTOCOL, "max_episode_steps": steps, "obs_radius": obs_radius}
     config = GridConfig(**inst.to_pogema_kwargs(), **protocol, observation_type="MAPF", seed=0)
-    timed.seconds, act, pogema, n_steps = 0.0, 0.0, 0.0, 0
+    timed.seconds = shield.seconds = 0.0
+    act, pogema, n_steps = 0.0, 0.0, 0
     cpu, start = time.thread_time(), time.perf_counter()
     env = pogema_v0(config)
     obs, _ = env.reset()
@@ -111,17 +117,19 @@ def episode(agent: PogemaAgent, timed: TimedRunner, seed: int, agents: int, step
         if all(terminated) or all(truncated):
             break
     total = time.perf_counter() - start
-    return {"pogema": pogema, "obs+guidance": act - timed.seconds, "forward": timed.seconds,
-            "total": total, "CPU": time.thread_time() - cpu, "steps": n_steps,
+    return {"pogema": pogema, "obs+guidance": act - timed.seconds - shield.seconds,
+            "forward": timed.seconds, "shield": shield.seconds, "total": total, "CPU": time.thread_time() - cpu, "steps": n_steps,
             "ISR": infos[0]["metrics"]["ISR"]}
 
 
 def run(path: Path, args) -> dict:
-    agent = PogemaAgent.load(path, greedy=True)
-    timed = agent._runner = TimedRunner(agent._runner)
+    agent = PogemaAgent.load(path, greedy=True, shield=args.shield)
+    timed = agent._runner = Timed(agent._runner)
+    shield = agent.shielded = Timed(agent.shielded)
     for _ in range(args.warmup):
-        episode(agent, timed, args.first_seed, args.agents, args.steps, args.obs_radius)
-    rows = [episode(agent, timed, args.first_seed + e, args.agents, args.steps,
+        episode(agent, timed, shield, args.first_seed, args.agents, args.steps,
+                args.obs_radius)
+    rows = [episode(agent, timed, shield, args.first_seed + e, args.agents, args.steps,
                     args.obs_radius) for e in range(args.episodes)]
     return {key: statistics.median(row[key] for row in rows) for key in rows[0]}
 
@@ -149,12 +157,14 @@ def main(argv=None) -> None:
     parser.add_argument("--checkpoint", help="a checkpoint.pt: its policy, exported now")
     parser.add_argument("--policy", nargs="+", help="policy.pt / policy.pt2 files as they are")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--shield", choices=list(SHIELDS), default=EvalConfig.shield,
+                        help="pibt: the collision shield after the policy (policy.pt only)")
     args = parser.parse_args(argv)
     if args.policy and args.checkpoint:
         parser.error("--policy and --checkpoint exclude each other")
     torch.set_num_threads(args.threads)
     load = os.getloadavg()[0]
-    print(f"pogema_v0 + PogemaAgent (greedy): {args.agents} agents, {args.steps} steps, "
+    print(f"pogema_v0 + PogemaAgent (greedy, shield {args.shield}): {args.agents} agents, {args.steps} steps, "
           f"benchmark_random, on_target={PROTOCOL['on_target']}, collision_system="
           f"{PROTOCOL['collision_system']}, obs_radius {args.obs_radius}; torch "
           f"{torch.__version__}, {torch.get_num_threads()} thread(s); median of "

@@ -142,11 +142,17 @@ def test_train_throughput(capsys):
 def test_inference_time(capsys):
     out = run("inference_time", ["--agents", "3", "--steps", "2", "--episodes", "1",
                                  "--warmup", "0"], capsys)
-    assert out.startswith("pogema_v0 + PogemaAgent (greedy): 3 agents, 2 steps")
-    rows = table_rows(out, "| file | pogema s | obs+guidance s | forward s | total s | CPU s |")
+    assert out.startswith("pogema_v0 + PogemaAgent (greedy, shield none): 3 agents, 2 steps")
+    header = "| file | pogema s | obs+guidance s | forward s | shield s | total s | CPU s |"
+    rows = table_rows(out, header)
     assert [row[0] for row in rows] == ["policy.pt", "policy.pt2"]
     for row in rows:
-        assert all(x > 0 for x in numbers(" ".join(row[1:6]))) and row[6] == "2"
+        assert all(float(row[i]) > 0 for i in (1, 3, 5, 6)) and float(row[2]) >= 0
+        assert float(row[4]) == 0.0 and row[7] == "2"  # no shield, no shield time
+    out = run("inference_time", ["--agents", "3", "--steps", "2", "--episodes", "1",
+                                 "--warmup", "0", "--files", "pt", "--shield", "pibt"], capsys)
+    (row,) = table_rows(out, header)
+    assert row[0] == "policy.pt" and float(row[4]) > 0
 
 
 def test_demonstration_memory(capsys):

@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 
 from ucmar.envs.collision_shield import (
+    ShieldPriorities,
     action_preferences,
     initial_priorities,
     next_priorities,
     shield_actions,
+    walls_around,
 )
 from ucmar.envs.moves import ACTION_STEPS
 
@@ -132,3 +134,21 @@ def test_priorities_by_hand():
     assert once[0].tolist() == pytest.approx([1 + 3 / 9, 0.0, 1 + 8 / 9])
     twice = next_priorities(once, goals, goals)  # all arrived: back to the fractions
     assert twice[0].tolist() == pytest.approx(fractions[0].tolist())
+
+
+def test_priorities_restart_with_each_slots_episode():
+    goals = np.array([[[0, 0], [0, 0]], [[0, 0], [0, 0]]])
+    starts = np.array([[[0, 2], [0, 1]], [[1, 0], [3, 0]]])  # distances 2, 1 and 1, 3
+    state = ShieldPriorities()
+    first = state.advance(starts, goals, np.array([False, False]))  # first call: all start
+    np.testing.assert_allclose(first, [[1 + 2 / 3, 1 + 1 / 3], [1 + 1 / 4, 1 + 3 / 4]])
+    second = state.advance(starts, goals, np.array([False, True]))  # slot 1 starts again
+    np.testing.assert_allclose(second, [[2 + 2 / 3, 2 + 1 / 3], [1 + 1 / 4, 1 + 3 / 4]])
+
+
+def test_walls_are_read_next_to_the_view_centre():
+    view = np.zeros((5, 5))
+    view[1, 2] = 1.0  # the cell above the centre (2, 2)
+    view[2, 3] = 1.0  # the cell to its right
+    view[0, 0] = 1.0  # far: not a neighbour
+    assert walls_around(view[None]).tolist() == [[False, True, False, False, True]]

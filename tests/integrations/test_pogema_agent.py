@@ -5,6 +5,7 @@ import pytest
 import torch
 from pogema import GridConfig, pogema_v0
 from tensordict import TensorDict
+from tensordict.nn import TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
@@ -20,6 +21,7 @@ from ucmar.integrations.pogema import (
     observations_to_arrays,
 )
 from ucmar.modules import hard_gates
+from ucmar.modules.shield import CollisionShield
 
 from .conftest import tiny_parts
 
@@ -31,14 +33,17 @@ def instance(seed=4):
 
 
 def ucmar_actions(actor_path, inst, on_target, collision_system, core=None,
-                  observation="pogema"):
-    """(T, N) greedy actions of ucmar's evaluation path (env + pickled actor)."""
+                  observation="pogema", shield=False):
+    """(T, N) greedy actions of ucmar's evaluation path (env + pickled actor; ``shield``:
+    followed by the collision shield)."""
     env = PogemaEnv("random", N, size=8, max_steps=T, on_target=on_target,
                     collision_system=collision_system, obs_radius=R, batch_size=1,
                     split="eval", density=0.15, observation=observation)
     env.core.fix_instances([inst])
     env = with_policy_transforms(env, core)
     actor = torch.load(actor_path, weights_only=False)
+    if shield:
+        actor = TensorDictSequential(actor, CollisionShield())
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         rollout = env.rollout(T, actor, break_when_any_done=True)
     return rollout.get(keys.ACTION)[0].numpy()
@@ -125,6 +130,28 @@ def test_pt2_refuses_sampling_and_bad_paths(exported, tmp_path):
     (tmp_path / "x.onnx").write_text("")
     with pytest.raises(ValueError, match="neither a .pt2 nor a .pt"):
         PogemaAgent.load(tmp_path / "x.onnx")
+
+
+def test_the_shielded_team_takes_the_shielded_actions_of_ucmar_evaluation(exported):
+    """``shield="pibt"`` in plain pogema_v0 (``soft``, the benchmark's rules): the actions
+    ucmar's evaluation takes behind a ``CollisionShield``, which differ from the unshielded
+    ones; two episodes, so the shield's priorities restart with the second."""
+    _, pt, pt2 = exported["ucmar"]
+    agent = PogemaAgent.load(pt, greedy=True, shield="pibt")
+    plain = PogemaAgent.load(pt, greedy=True)
+    differs = False
+    for inst in (instance(4), instance(5)):
+        want = ucmar_actions(pt, inst, "nothing", "soft", shield=True)
+        got = pogema_actions(agent, inst, "nothing", "soft")
+        assert got.shape == want.shape and np.array_equal(got, want)
+        unshielded = pogema_actions(plain, inst, "nothing", "soft")
+        steps = min(len(unshielded), len(got))
+        differs |= not np.array_equal(unshielded[:steps], got[:steps])
+    assert differs
+    with pytest.raises(ValueError, match="does not give; load policy.pt"):
+        PogemaAgent.load(pt2, greedy=True, shield="pibt")
+    with pytest.raises(ValueError, match=r"shield='cs' is not valid.*\['none', 'pibt'\]"):
+        PogemaAgent.load(pt, greedy=True, shield="cs")
 
 
 def test_sampled_actions_from_policy_pt_are_reproducible_under_a_seed(exported):

@@ -34,7 +34,8 @@ import numpy as np
 
 from ucmar.envs.moves import ACTION_STEPS
 
-__all__ = ["action_preferences", "initial_priorities", "next_priorities", "shield_actions"]
+__all__ = ["ShieldPriorities", "action_preferences", "initial_priorities", "next_priorities",
+           "shield_actions", "walls_around"]
 
 
 def action_preferences(chosen: np.ndarray, logits: np.ndarray) -> np.ndarray:
@@ -59,6 +60,41 @@ def next_priorities(priorities: np.ndarray, positions: np.ndarray,
     on it."""
     on_goal = (np.asarray(positions) == np.asarray(goals)).all(-1)
     return np.where(on_goal, priorities - np.floor(priorities), priorities + 1.0)
+
+
+class ShieldPriorities:
+    """PIBT's priorities of ``B`` instances carried from one shielded step to the next."""
+
+    def __init__(self) -> None:
+        self.priorities: np.ndarray | None = None  # (B, N)
+        self.fractions: np.ndarray | None = None  # (B, N): each episode's tie-breaks
+
+    def advance(self, positions: np.ndarray, goals: np.ndarray,
+                first: np.ndarray) -> np.ndarray:
+        """``(B, N)``: the priorities of this step, ``positions`` and ``goals`` ``(B, N, 2)``;
+        ``first`` ``(B,)`` True where an episode starts (its fractions drawn afresh; all of
+        them at the first call or when ``B`` or ``N`` changes)."""
+        positions, goals = np.asarray(positions), np.asarray(goals)
+        first = np.asarray(first, dtype=bool)
+        if self.priorities is None or self.priorities.shape != positions.shape[:2]:
+            first = np.ones(positions.shape[0], dtype=bool)
+            self.fractions = np.zeros(positions.shape[:2])
+            self.priorities = np.zeros(positions.shape[:2])
+        if first.any():
+            self.fractions[first] = initial_priorities(positions[first], goals[first])
+            self.priorities[first] = self.fractions[first]
+        self.priorities = next_priorities(self.priorities, positions, goals)
+        return self.priorities
+
+
+def walls_around(obstacles: np.ndarray) -> np.ndarray:
+    """``(..., 5)`` bool: where each action takes the agent into a wall (or off the map,
+    which POGEMA's views draw as walls), read from its ``(..., S, S)`` obstacles view
+    centred on it; never for action 0 (waiting)."""
+    r = obstacles.shape[-1] // 2
+    walls = np.stack([obstacles[..., r + dr, r + dc] > 0.5 for dr, dc in ACTION_STEPS], -1)
+    walls[..., 0] = False
+    return walls
 
 
 def shield_actions(positions: np.ndarray, active: np.ndarray, walls: np.ndarray,

@@ -31,6 +31,11 @@ gets, beside the guided channels, its priority bits (:func:`ucmar.envs.guidance.
 the steps it has been off its goal, counted over the :meth:`PogemaAgent.act` calls of the
 episode, and its start-to-goal distance, taken at the episode's first call.
 
+``shield="pibt"`` (``policy.pt`` only: the shield ranks each agent's actions by its logits)
+rewrites the team's actions with the collision shield of ``eval.shield=pibt``
+(:mod:`ucmar.envs.collision_shield`; beyond the paper, centralised), its priorities carried
+over the :meth:`PogemaAgent.act` calls of an episode.
+
 Two exported files load: ``policy.pt2`` (:mod:`ucmar.integrations.export`; greedy actions
 only, torch alone) and ``policy.pt`` (the pickled TorchRL actor; greedy or sampled, and
 recurrent actors, whose hidden state this object carries between steps and
@@ -45,7 +50,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ucmar.config import OBSERVATION_CHANNELS
+from ucmar.config import OBSERVATION_CHANNELS, SHIELDS, EvalConfig
+from ucmar.envs.collision_shield import (
+    ShieldPriorities,
+    action_preferences,
+    shield_actions,
+    walls_around,
+)
 from ucmar.envs.guidance import goal_distances, guidance, next_off_goal_steps, priority_bits
 from ucmar.integrations.export import EXPORT_FILE, META_FILE
 
@@ -177,10 +188,16 @@ class PogemaAgent:
     an agent standing on its goal has left the map and is inactive, as in ucmar's env.
     """
 
-    def __init__(self, runner, *, greedy: bool, on_target: str = "nothing"):
+    def __init__(self, runner, *, greedy: bool, on_target: str = "nothing",
+                 shield: str = EvalConfig.shield):
         if on_target not in ON_TARGET:
             raise ValueError(f"on_target={on_target!r} is not valid; expected one of "
                              f"{list(ON_TARGET)}")
+        if shield not in SHIELDS:
+            raise ValueError(f"shield={shield!r} is not valid; expected one of {list(SHIELDS)}")
+        if shield != "none" and not runner.gives_logits:
+            raise ValueError(f"shield={shield!r} ranks actions by the policy's logits, which "
+                             f"{EXPORT_FILE} does not give; load policy.pt")
         if runner.in_channels not in (POGEMA_CHANNELS, GUIDED_CHANNELS, HISTORY_CHANNELS,
                                       PRIORITY_CHANNELS):
             raise ValueError(
@@ -199,12 +216,16 @@ class PogemaAgent:
         self._priority: tuple[np.ndarray, np.ndarray] | None = None
         self.greedy = greedy
         self.on_target = on_target
+        self.shield = shield
+        self._priorities = ShieldPriorities()  # the shield's, over an episode's act() calls
+        self._first = True  # the next act() is an episode's first
         self.last_gate: np.ndarray | None = None  # (N,) hard gate of the last act()
 
     @classmethod
     def load(cls, path: str | Path, greedy: bool = False, device: str = "cpu", *,
-             on_target: str = "nothing") -> PogemaAgent:
-        """An agent from ``policy.pt2`` (greedy only) or ``policy.pt`` (greedy or sampled)."""
+             on_target: str = "nothing", shield: str = EvalConfig.shield) -> PogemaAgent:
+        """An agent from ``policy.pt2`` (greedy only) or ``policy.pt`` (greedy or sampled;
+        the only one a ``shield`` takes)."""
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"no exported policy at {str(path)!r}; expected a "
@@ -214,9 +235,11 @@ class PogemaAgent:
                 raise ValueError(
                     f"{str(path)!r} holds the greedy actor only (its output is the mode); "
                     "load it with greedy=True, or load policy.pt for sampled actions")
-            return cls(_ProgramRunner(path, device), greedy=True, on_target=on_target)
+            return cls(_ProgramRunner(path, device), greedy=True, on_target=on_target,
+                       shield=shield)
         if path.suffix == ".pt":
-            return cls(_ActorRunner(path, device, greedy), greedy=greedy, on_target=on_target)
+            return cls(_ActorRunner(path, device, greedy), greedy=greedy, on_target=on_target,
+                       shield=shield)
         raise ValueError(f"{str(path)!r} is neither a .pt2 nor a .pt file; expected "
                          f"{EXPORT_FILE} or policy.pt from a ucmar run")
 
@@ -237,9 +260,21 @@ class PogemaAgent:
             views = np.concatenate([views, self._priority_planes(position, goal, views.shape[1])],
                                    axis=-1)
         obs = torch.from_numpy(views).permute(0, 3, 1, 2)  # (N, C, S, S), channels last
-        action, gate = self._runner(obs, torch.from_numpy(position), torch.from_numpy(active))
+        action, gate, logits = self._runner(obs, torch.from_numpy(position),
+                                            torch.from_numpy(active))
         self.last_gate = gate
+        if self.shield != "none":
+            action = self.shielded(action, logits, views[..., 0], position, goal, active)
+        self._first = False
         return action.tolist()
+
+    def shielded(self, action, logits, obstacles, position, goal, active) -> np.ndarray:
+        """``(N,)`` the team's actions after the collision shield (``obstacles``: the
+        ``(N, S, S)`` walls of the views)."""
+        priorities = self._priorities.advance(position[None], goal[None],
+                                              np.array([self._first]))
+        return shield_actions(position[None], active[None], walls_around(obstacles)[None],
+                              action_preferences(action, logits)[None], priorities)[0]
 
     def reset_states(self) -> None:
         """Forget the recurrent state (if any): call it before every episode."""
@@ -247,6 +282,7 @@ class PogemaAgent:
         self._guide = _GuidanceGrids() if self.guided else None
         self._before = None
         self._priority = None
+        self._first = True
 
     def _priority_planes(self, position: np.ndarray, goal: np.ndarray, side: int) -> np.ndarray:
         """``(N, S, S, K)``: the priority bits of ``guided_priority`` as constant planes (a
@@ -285,6 +321,8 @@ class _ProgramRunner:
         self.device = torch.device(device)
         self.module = program.module().to(self.device)
 
+    gives_logits = False  # the program returns the action and the gate only
+
     @torch.inference_mode()
     def __call__(self, obs, position, active):
         n = obs.shape[0]
@@ -295,7 +333,7 @@ class _ProgramRunner:
             active = torch.cat([active, active.new_zeros(pad)])
         d = self.device
         action, gate = self.module(obs[None].to(d), position[None].to(d), active[None].to(d))
-        return action[0, :n].cpu().numpy(), gate[0, :n].cpu().numpy()
+        return action[0, :n].cpu().numpy(), gate[0, :n].cpu().numpy(), None
 
     def reset(self):
         pass
@@ -323,6 +361,8 @@ class _ActorRunner:
         self.network = _categorical_network(self.actor) if greedy else None
         self.state: dict = {}
 
+    gives_logits = True
+
     @torch.inference_mode()
     def __call__(self, obs, position, active):
         from tensordict import TensorDict
@@ -343,7 +383,7 @@ class _ActorRunner:
                       if ("next", *key) in td.keys(True)}
         gate = td.get(k.GATE, None)
         gate = np.zeros(n, np.float32) if gate is None else gate.reshape(n).cpu().numpy()
-        return action.cpu().numpy(), gate
+        return action.cpu().numpy(), gate, td.get(k.LOGITS).float().cpu().numpy()
 
     def reset(self):
         self.state = {}

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -12,12 +11,11 @@ from tensordict.utils import NestedKey
 
 from ucmar import keys
 from ucmar.envs.collision_shield import (
+    ShieldPriorities,
     action_preferences,
-    initial_priorities,
-    next_priorities,
     shield_actions,
+    walls_around,
 )
-from ucmar.envs.moves import ACTION_STEPS
 
 OBSTACLE_CHANNEL = 0  # the walls channel of every observation (ucmar.envs.pogema)
 
@@ -46,11 +44,10 @@ class CollisionShield(TensorDictModuleBase):
         super().__init__()
         self.in_keys = list(in_keys)
         self.out_keys = list(out_keys)
-        self._priorities: np.ndarray | None = None
-        self._fractions: np.ndarray | None = None
+        self.priorities = ShieldPriorities()
 
     def reset(self) -> None:
-        self._priorities = self._fractions = None
+        self.priorities = ShieldPriorities()
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         action, logits, position, goal, active, observation, steps = (
@@ -58,24 +55,13 @@ class CollisionShield(TensorDictModuleBase):
         shape = action.shape  # (*B, N)
         n = shape[-1]
         position = position.reshape(-1, n, 2).numpy()
-        goal = goal.reshape(-1, n, 2).numpy()
-        first = (steps.reshape(-1).numpy() == 0)
-        if self._priorities is None or self._priorities.shape != position.shape[:2]:
-            self._fractions = initial_priorities(position, goal)
-            self._priorities = self._fractions.copy()
-        elif first.any():
-            self._fractions[first] = initial_priorities(position[first], goal[first])
-            self._priorities[first] = self._fractions[first]
-        self._priorities = next_priorities(self._priorities, position, goal)
-        view = observation.reshape(-1, n, *observation.shape[-3:])
-        r = view.shape[-1] // 2
-        walls = np.stack([view[..., OBSTACLE_CHANNEL, r + dr, r + dc].numpy() > 0.5
-                          for dr, dc in ACTION_STEPS], -1)
-        walls[..., 0] = False
+        priorities = self.priorities.advance(position, goal.reshape(-1, n, 2).numpy(),
+                                             steps.reshape(-1).numpy() == 0)
+        obstacles = observation.reshape(-1, n, *observation.shape[-3:])[:, :, OBSTACLE_CHANNEL]
         preferences = action_preferences(action.reshape(-1, n).numpy(),
                                          logits.reshape(-1, n, logits.shape[-1]).float().numpy())
-        shielded = shield_actions(position, active.reshape(-1, n).numpy(), walls, preferences,
-                                  self._priorities)
+        shielded = shield_actions(position, active.reshape(-1, n).numpy(),
+                                  walls_around(obstacles.numpy()), preferences, priorities)
         tensordict.set(self.out_keys[0],
                        torch.from_numpy(shielded).reshape(shape).to(action.dtype))
         return tensordict
