@@ -125,6 +125,18 @@ def test_a_benchmark_file_scores_isr_and_csr_per_instance(checkpoints, tmp_path)
     assert len(by_mode(both["rows"], "sampled")["own"]) == 2 * 2 * 2  # x agent counts
 
 
+def test_under_the_shield_no_mode_bumps_into_an_agent(checkpoints, tmp_path):
+    path = tiny_benchmark_file(tmp_path / "bench")  # soft collisions
+    args = [f"checkpoint={checkpoints['ucmar']}", f"benchmark={path}", "num_envs=4",
+            "benchmark_agents=3", "actions=sampled"]
+    s = G.main([*args, "shield=pibt", f"out={tmp_path / 'shielded'}"])
+    assert s["shield"] == "pibt"
+    assert {r["collisions"] for r in s["rows"]} == {0.0}
+    assert {r["obstacle_bumps"] for r in s["rows"]} == {0.0}
+    plain = G.main([*args, f"out={tmp_path / 'plain'}"])
+    assert plain["shield"] == "none" and max(r["obstacle_bumps"] for r in plain["rows"]) > 0
+
+
 @pytest.mark.parametrize("argument, message", [
     ("modes=own,coin", r"modes='own,coin' is not valid \('coin' is not one\).*"
                        r"\['own', 'random', 'open'\]"),
@@ -139,6 +151,8 @@ def test_a_benchmark_file_scores_isr_and_csr_per_instance(checkpoints, tmp_path)
     ("near=6", r"near=6 is not valid; expected an integer in \[1, 5\]"),
     ("near_metric=manhattan", r"near_metric='manhattan' needs near=D"),
     ("near=1 near_metric=taxi", r"near_metric='taxi' is not valid.*'chebyshev'"),
+    ("shield=cs", r"eval.shield='cs' is not valid; expected one of \['none', 'pibt'\]"),
+    ("shield=pibt", r"eval.shield='pibt' is not valid with collision_system='priority'"),
 ])
 def test_bad_input_is_refused_by_name_before_any_work(checkpoints, tmp_path, argument,
                                                      message):

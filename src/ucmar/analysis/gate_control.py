@@ -3,7 +3,7 @@
     python -m ucmar.analysis.gate_control checkpoint=runs/RUN/checkpoint.pt
         [episodes=32] [num_envs=8] [seed=<the checkpoint's eval.seed>]
         [actions=sampled,greedy] [modes=own,random,open] [temperature=1.0] [tau_exec=0.7]
-        [num_agents=N] [env.KEY=VALUE ...] [near=D [near_metric=chebyshev]]
+        [shield=none|pibt] [num_agents=N] [env.KEY=VALUE ...] [near=D [near_metric=chebyshev]]
         [out=<run_dir>/gate_control/<env>]
         [num_threads=1]
     python -m ucmar.analysis.gate_control checkpoint=... benchmark=EXPERIMENT.yaml
@@ -26,6 +26,11 @@ With ``near=D`` the gate tested in place of ``own`` is a proximity rule
 view's radius, so the agent could compute it from its own view), and
 ``random`` takes that rule's rate. It asks whether *where* agents meet is what decides
 when a message matters, a rule a learned gate would have to beat (beyond the paper).
+
+With ``shield=pibt`` every mode's actions go through the collision shield of
+``eval.shield=pibt`` (:class:`~ucmar.modules.shield.CollisionShield`; beyond the paper,
+centralised): whether the gate still matters once the conflicts between agents are
+resolved.
 
 A selective gate spends its messages where they help: ``own`` beats ``random`` at the same
 rate (own-minus-random > 0 on SR), and gives up little against ``open``. Without a
@@ -73,7 +78,15 @@ from ucmar.analysis.cli import boolean, command_line, csv_list, int_list, parse_
 from ucmar.analysis.report import md_table, write_markdown
 from ucmar.checkpoint_evaluation import load_for_evaluation
 from ucmar.cli import ArgumentParser
-from ucmar.config import DISTANCES, ConfigError, EnvConfig, EvalConfig, env_label
+from ucmar.config import (
+    DISTANCES,
+    SHIELDS,
+    ConfigError,
+    EnvConfig,
+    EvalConfig,
+    check_shield,
+    env_label,
+)
 from ucmar.evaluation import evaluate_execution
 from ucmar.execution import OPEN_GATE, OWN_GATE, Execution, GateOverride
 from ucmar.metrics import METRICS, mean_and_interval, paired_difference
@@ -157,6 +170,7 @@ class ControlRun:
     iteration: int | None = None
     # the gate of mode ``own``: the checkpoint's, or the proximity rule of ``near=D``
     tested_gate: GateOverride = OWN_GATE
+    shield: str = EvalConfig.shield  # what rewrites every mode's actions (config.SHIELDS)
 
     @property
     def metrics(self) -> tuple[str, ...]:
@@ -168,7 +182,7 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
             seed: int | None = None, temperature: float = EvalConfig.temperature,
             num_agents: int | None = None, env: dict[str, object] | None = None,
             tau_exec: float | None = None, modes=None, near: int | None = None,
-            near_metric: str = "chebyshev") -> ControlRun:
+            near_metric: str = "chebyshev", shield: str = EvalConfig.shield) -> ControlRun:
     """Load and check everything before any episode runs (see the module docstring);
     raises :class:`~ucmar.config.ConfigError`,
     :class:`~ucmar.training.checkpoint.CheckpointError` or
@@ -194,11 +208,12 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
                           "proximity rule replaces the student gate that tau_exec thresholds")
     ckpt, trained, env_cfg, policy = load_for_evaluation(
         checkpoint, None, num_agents=num_agents, episodes=episodes, num_envs=num_envs,
-        seed=seed, temperature=temperature)
+        seed=seed, temperature=temperature, shield=shield if benchmark is None and not env
+        else EvalConfig.shield)
     if env:
         ckpt, trained, env_cfg, policy = load_for_evaluation(
             checkpoint, env_overrides(env_cfg, env), episodes=episodes, num_envs=num_envs,
-            seed=seed, temperature=temperature)
+            seed=seed, temperature=temperature, shield=shield)
     if tau_exec is not None:  # another operating point of the student gate (Eq. 21)
         gate = policy.parts.gate
         if not hasattr(gate, "execution_threshold"):
@@ -223,6 +238,7 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
     spec = None
     if benchmark is not None:
         spec = load_benchmark(benchmark, benchmark_agents, benchmark_maps)
+        check_shield(shield, spec.collision_system)
         if spec.obs_radius is not None and spec.obs_radius != radius:
             raise BenchmarkFileError(
                 f"{spec.path} asks for obs_radius={spec.obs_radius} but checkpoint "
@@ -234,7 +250,8 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
     return ControlRun(Path(checkpoint), trained, policy, env_cfg, episodes, num_envs,
                       trained.eval.seed if seed is None else seed, temperature, spec,
                       bool(benchmark_pad), ckpt.get("iteration"),
-                      OWN_GATE if near is None else GateOverride.near(near, near_metric))
+                      OWN_GATE if near is None else GateOverride.near(near, near_metric),
+                      shield)
 
 
 def play(run: ControlRun, execution: Execution) -> list[dict]:
@@ -251,7 +268,7 @@ def play(run: ControlRun, execution: Execution) -> list[dict]:
 
     e = execution
     rows = run_benchmark({"policy": PolicyToRun(e.actor, e.gate, e.core, e.head,
-                                                e.gate_override)},
+                                                e.gate_override, e.shield)},
                          run.benchmark, run.trained.env.obs_radius, num_envs=run.num_envs,
                          greedy=e.greedy, seed=run.seed, pad=run.benchmark_pad,
                          observation=run.trained.env.observation, temperature=e.temperature)
@@ -271,7 +288,8 @@ def gate_control(run: ControlRun, *, actions=ACTIONS, modes=MODES) -> dict:
     actions, modes = check_actions(actions), check_modes(modes)
     rows, summary = [], {}
     for kind in actions:
-        base = Execution.of(run.policy, greedy=kind == "greedy", temperature=run.temperature)
+        base = Execution.of(run.policy, greedy=kind == "greedy", temperature=run.temperature,
+                            shield=run.shield)
         played, gates = {}, {}
         for mode in modes:
             if mode == "own":
@@ -348,7 +366,7 @@ def write(out: Path, run: ControlRun, result: dict, argv=None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     meta = {"checkpoint": str(run.checkpoint), "strategy": run.trained.comm.name,
             "iteration": run.iteration, "eval_seed": run.seed, "temperature": run.temperature,
-            "tested_gate": run.tested_gate.label,
+            "tested_gate": run.tested_gate.label, "shield": run.shield,
             "interval": f"{CONFIDENCE:.0%} paired Student-t over episodes "
                         "(ucmar.metrics.paired_difference)"}
     if run.benchmark is not None:
@@ -419,6 +437,8 @@ def main(argv=None) -> dict:
                    help="test the proximity rule 'open where another agent is within NEAR "
                         "cells' in place of the checkpoint's own gate")
     p.add_argument("--near_metric", default="chebyshev", help=f"one of {','.join(DISTANCES)}")
+    p.add_argument("--shield", default=EvalConfig.shield,
+                   help=f"one of {','.join(SHIELDS)}: pibt shields every mode's actions")
     p.add_argument("--out", default=None, help="default: <run_dir>/gate_control/<env>")
     p.add_argument("--num_threads", type=int, default=None)
     args = parse_args(p, [a for a in argv if not a.startswith("env.")])
@@ -430,7 +450,7 @@ def main(argv=None) -> dict:
                   benchmark_pad=args.benchmark_pad, episodes=args.episodes,
                   num_envs=args.num_envs, seed=args.seed, temperature=args.temperature,
                   num_agents=args.num_agents, env=env, tau_exec=args.tau_exec, modes=modes,
-                  near=args.near, near_metric=args.near_metric)
+                  near=args.near, near_metric=args.near_metric, shield=args.shield)
     result = gate_control(run, actions=actions, modes=modes)
     out = Path(args.out) if args.out else default_out(run)
     saved = write(out, run, result, argv)

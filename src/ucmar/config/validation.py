@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict
 
-from ucmar.config.options import CHOICES, MAP_FAMILY_NAMES
+from ucmar.config.options import CHOICES, MAP_FAMILY_NAMES, SHIELDS
 from ucmar.config.resolve import recurrent_cell
 from ucmar.config.schema import AlgoConfig, ExperimentConfig
 from ucmar.errors import BadInputError
@@ -25,7 +25,10 @@ class ConfigError(BadInputError):
 def check_shield(shield: str, collision_system: str) -> None:
     """Refuse ``eval.shield=pibt`` under a collision system other than ``soft``: the shield
     moves agents into cells their occupants leave, which ``priority`` and ``block_both``
-    refuse."""
+    refuse; and a shield that is not one of ``SHIELDS``."""
+    if shield not in SHIELDS:
+        raise ConfigError(f"eval.shield={shield!r} is not valid; expected one of "
+                          f"{list(SHIELDS)}")
     if shield == "pibt" and collision_system != "soft":
         raise ConfigError(f"eval.shield={shield!r} is not valid with collision_system="
                           f"{collision_system!r}; expected 'none' (the shield's moves follow "
