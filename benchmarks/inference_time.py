@@ -118,8 +118,8 @@ def episode(agent: PogemaAgent, timed: Timed, shield: Timed, seed: int, agents: 
             break
     total = time.perf_counter() - start
     return {"pogema": pogema, "obs+guidance": act - timed.seconds - shield.seconds,
-            "forward": timed.seconds, "shield": shield.seconds, "total": total, "CPU": time.thread_time() - cpu, "steps": n_steps,
-            "ISR": infos[0]["metrics"]["ISR"]}
+            "forward": timed.seconds, "shield": shield.seconds, "total": total,
+            "CPU": time.thread_time() - cpu, "steps": n_steps, "ISR": infos[0]["metrics"]["ISR"]}
 
 
 def run(path: Path, args) -> dict:
@@ -164,9 +164,9 @@ def main(argv=None) -> None:
         parser.error("--policy and --checkpoint exclude each other")
     torch.set_num_threads(args.threads)
     load = os.getloadavg()[0]
-    print(f"pogema_v0 + PogemaAgent (greedy, shield {args.shield}): {args.agents} agents, {args.steps} steps, "
-          f"benchmark_random, on_target={PROTOCOL['on_target']}, collision_system="
-          f"{PROTOCOL['collision_system']}, obs_radius {args.obs_radius}; torch "
+    print(f"pogema_v0 + PogemaAgent (greedy, shield {args.shield}): {args.agents} agents, "
+          f"{args.steps} steps, benchmark_random, on_target={PROTOCOL['on_target']}, "
+          f"collision_system={PROTOCOL['collision_system']}, obs_radius {args.obs_radius}; torch "
           f"{torch.__version__}, {torch.get_num_threads()} thread(s); median of "
           f"{args.episodes} episode(s) (map seeds {args.first_seed}-"
           f"{args.first_seed + args.episodes - 1}) after {args.warmup} warm-up")

@@ -208,12 +208,11 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
                           "proximity rule replaces the student gate that tau_exec thresholds")
     ckpt, trained, env_cfg, policy = load_for_evaluation(
         checkpoint, None, num_agents=num_agents, episodes=episodes, num_envs=num_envs,
-        seed=seed, temperature=temperature, shield=shield if benchmark is None and not env
-        else EvalConfig.shield)
+        seed=seed, temperature=temperature)
     if env:
         ckpt, trained, env_cfg, policy = load_for_evaluation(
             checkpoint, env_overrides(env_cfg, env), episodes=episodes, num_envs=num_envs,
-            seed=seed, temperature=temperature, shield=shield)
+            seed=seed, temperature=temperature)
     if tau_exec is not None:  # another operating point of the student gate (Eq. 21)
         gate = policy.parts.gate
         if not hasattr(gate, "execution_threshold"):
@@ -238,11 +237,12 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
     spec = None
     if benchmark is not None:
         spec = load_benchmark(benchmark, benchmark_agents, benchmark_maps)
-        check_shield(shield, spec.collision_system)
         if spec.obs_radius is not None and spec.obs_radius != radius:
             raise BenchmarkFileError(
                 f"{spec.path} asks for obs_radius={spec.obs_radius} but checkpoint "
                 f"{str(checkpoint)!r} reads observations of radius {radius}")
+    # the collisions the episodes run under: the file's, or the (overridden) env's
+    check_shield(shield, env_cfg.collision_system if spec is None else spec.collision_system)
     if spec is not None and len(spec.num_agents) > 1 and "random" in (modes or MODES):
         raise ConfigError(f"benchmark_agents={spec.num_agents} holds several agent counts: the "
                           "random gate matches the own gate's rate, which differs by count; "

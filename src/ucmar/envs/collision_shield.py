@@ -35,7 +35,7 @@ import numpy as np
 from ucmar.envs.moves import ACTION_STEPS
 
 __all__ = ["ShieldPriorities", "action_preferences", "initial_priorities", "next_priorities",
-           "shield_actions", "walls_around"]
+           "shield_actions", "shield_step", "walls_around"]
 
 
 def action_preferences(chosen: np.ndarray, logits: np.ndarray) -> np.ndarray:
@@ -163,3 +163,14 @@ def _shield_one(positions, active, walls, preferences, priorities) -> np.ndarray
     for i, a in chosen.items():
         out[i] = a
     return out
+
+
+def shield_step(priorities: ShieldPriorities, action: np.ndarray, logits: np.ndarray,
+                obstacles: np.ndarray, positions: np.ndarray, goals: np.ndarray,
+                active: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """``(B, N)``: the policy's ``action`` ``(B, N)`` shielded, its ``logits`` ``(B, N, 5)``
+    ranking the rest, the walls read from the ``(B, N, S, S)`` ``obstacles`` views;
+    ``priorities`` advanced by one step (``first`` ``(B,)``: where an episode starts)."""
+    return shield_actions(positions, active, walls_around(obstacles),
+                          action_preferences(action, logits),
+                          priorities.advance(positions, goals, first))

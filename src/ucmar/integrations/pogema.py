@@ -51,12 +51,7 @@ import numpy as np
 import torch
 
 from ucmar.config import OBSERVATION_CHANNELS, SHIELDS, EvalConfig
-from ucmar.envs.collision_shield import (
-    ShieldPriorities,
-    action_preferences,
-    shield_actions,
-    walls_around,
-)
+from ucmar.envs.collision_shield import ShieldPriorities, shield_step
 from ucmar.envs.guidance import goal_distances, guidance, next_off_goal_steps, priority_bits
 from ucmar.integrations.export import EXPORT_FILE, META_FILE
 
@@ -271,10 +266,8 @@ class PogemaAgent:
     def shielded(self, action, logits, obstacles, position, goal, active) -> np.ndarray:
         """``(N,)`` the team's actions after the collision shield (``obstacles``: the
         ``(N, S, S)`` walls of the views)."""
-        priorities = self._priorities.advance(position[None], goal[None],
-                                              np.array([self._first]))
-        return shield_actions(position[None], active[None], walls_around(obstacles)[None],
-                              action_preferences(action, logits)[None], priorities)[0]
+        return shield_step(self._priorities, action[None], logits[None], obstacles[None],
+                           position[None], goal[None], active[None], np.array([self._first]))[0]
 
     def reset_states(self) -> None:
         """Forget the recurrent state (if any): call it before every episode."""

@@ -10,12 +10,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from ucmar import keys
-from ucmar.envs.collision_shield import (
-    ShieldPriorities,
-    action_preferences,
-    shield_actions,
-    walls_around,
-)
+from ucmar.envs.collision_shield import ShieldPriorities, shield_step
 
 OBSTACLE_CHANNEL = 0  # the walls channel of every observation (ucmar.envs.pogema)
 
@@ -54,14 +49,12 @@ class CollisionShield(TensorDictModuleBase):
             tensordict.get(k) for k in self.in_keys)
         shape = action.shape  # (*B, N)
         n = shape[-1]
-        position = position.reshape(-1, n, 2).numpy()
-        priorities = self.priorities.advance(position, goal.reshape(-1, n, 2).numpy(),
-                                             steps.reshape(-1).numpy() == 0)
         obstacles = observation.reshape(-1, n, *observation.shape[-3:])[:, :, OBSTACLE_CHANNEL]
-        preferences = action_preferences(action.reshape(-1, n).numpy(),
-                                         logits.reshape(-1, n, logits.shape[-1]).float().numpy())
-        shielded = shield_actions(position, active.reshape(-1, n).numpy(),
-                                  walls_around(obstacles.numpy()), preferences, priorities)
+        shielded = shield_step(
+            self.priorities, action.reshape(-1, n).numpy(),
+            logits.reshape(-1, n, logits.shape[-1]).float().numpy(), obstacles.numpy(),
+            position.reshape(-1, n, 2).numpy(), goal.reshape(-1, n, 2).numpy(),
+            active.reshape(-1, n).numpy(), steps.reshape(-1).numpy() == 0)
         tensordict.set(self.out_keys[0],
                        torch.from_numpy(shielded).reshape(shape).to(action.dtype))
         return tensordict
