@@ -149,7 +149,8 @@ def test_inference_time(capsys):
     for row in rows:
         assert all(float(row[i]) > 0 for i in (1, 3, 5, 6)) and float(row[2]) >= 0
         assert float(row[4]) == 0.0 and row[7] == "2"  # no shield, no shield time
-    out = run("inference_time", ["--agents", "3", "--steps", "2", "--episodes", "1",
+    # enough agent-steps (16 x 32) for the shield's seconds to show at the table's 3 decimals
+    out = run("inference_time", ["--agents", "16", "--steps", "32", "--episodes", "1",
                                  "--warmup", "0", "--files", "pt", "--shield", "pibt"], capsys)
     (row,) = table_rows(out, header)
     assert row[0] == "policy.pt" and float(row[4]) > 0
