@@ -1,7 +1,9 @@
 """Helpers shared by the test folders (importable: tests/ is on sys.path under pytest)."""
 
+from collections import deque
 from dataclasses import replace
 
+import numpy as np
 import torch
 import yaml
 
@@ -13,6 +15,7 @@ from ucmar.config import (
     LoggerConfig,
     ModelConfig,
 )
+from ucmar.envs.moves import ACTION_STEPS
 
 
 def tiny_config(run_dir, **sections) -> ExperimentConfig:
@@ -76,3 +79,41 @@ def tiny_benchmark_file(folder):
     path = folder / "tiny.yaml"
     path.write_text(yaml.safe_dump({"environment": environment}))
     return path
+
+
+def distances(grid, goal):
+    """Breadth-first moves from every cell of ``grid`` to ``goal`` (10**6: a wall or cut off)."""
+    h, w = grid.shape
+    dist = np.full((h, w), 10**6)
+    dist[goal] = 0
+    queue = deque([goal])
+    while queue:
+        r, c = queue.popleft()
+        for dr, dc in ACTION_STEPS[1:]:
+            nr, nc = r + dr, c + dc
+            if 0 <= nr < h and 0 <= nc < w and not grid[nr, nc] and dist[nr, nc] > dist[r, c] + 1:
+                dist[nr, nc] = dist[r, c] + 1
+                queue.append((nr, nc))
+    return dist
+
+
+def views(grid, positions, goals, radius):
+    """``(N, S, S)`` walls (off the map: walls) and ``(N, 4, S, S)`` guidance (1 where the
+    move up/down/left/right from a cell enters a cell nearer the agent's goal)."""
+    h, w = grid.shape
+    s = 2 * radius + 1
+    walls = np.ones((len(positions), s, s))
+    guidance = np.zeros((len(positions), 4, s, s))
+    for i, ((r, c), goal) in enumerate(zip(positions, goals)):
+        dist = distances(grid, tuple(goal))
+        for vr in range(s):
+            for vc in range(s):
+                y, x = r + vr - radius, c + vc - radius
+                if not (0 <= y < h and 0 <= x < w) or grid[y, x]:
+                    continue
+                walls[i, vr, vc] = 0
+                for m, (dr, dc) in enumerate(ACTION_STEPS[1:]):
+                    ny, nx = y + dr, x + dc
+                    if 0 <= ny < h and 0 <= nx < w and dist[ny, nx] < dist[y, x]:
+                        guidance[i, m, vr, vc] = 1
+    return walls, guidance

@@ -223,7 +223,7 @@ def test_bad_overrides_and_options_are_refused_by_name():
         Execution(torch.nn.Identity(), gate_override=OPEN_GATE)
     with pytest.raises(ValueError, match="temperature=0"):
         Execution(torch.nn.Identity(), temperature=0)
-    with pytest.raises(ValueError, match=r"shield='cs' is not valid.*\['none', 'pibt', 'pibt_local'\]"):
+    with pytest.raises(ValueError, match=r"shield='cs' is not valid.*\['none', 'pibt', 'pibt_local', 'pibt_swap', 'pibt_local_swap'\]"):
         Execution(torch.nn.Identity(), shield="cs")
 
 

@@ -6,6 +6,7 @@ sampling temperature divides) and the options of one execution: ``greedy`` (the 
 mode, :func:`action_exploration`), ``temperature``, a :class:`GateOverride` and a
 ``shield`` (one of ``config.SHIELDS``: ``pibt`` rewrites the actor's actions into a
 conflict-free joint step, ``pibt_local`` each agent's action by that step over its view,
+``pibt_swap`` and ``pibt_local_swap`` the same with PIBT's swap operation,
 :class:`~ucmar.modules.shield.CollisionShield`). Every path
 that runs or saves the actor outside training goes through it: held-out evaluation
 (:mod:`ucmar.evaluation`), POGEMA-benchmark files (:mod:`ucmar.integrations.benchmark`),
@@ -63,7 +64,7 @@ from tensordict.nn import TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
-from ucmar.config import DISTANCES, LOCAL_SHIELDS, SHIELDS, EvalConfig
+from ucmar.config import DISTANCES, LOCAL_SHIELDS, SHIELDS, SWAP_SHIELDS, EvalConfig
 from ucmar.envs.factory import with_policy_transforms
 from ucmar.masking import active_mask
 from ucmar.modules.gates import hard_gates
@@ -255,7 +256,7 @@ class Execution:
                 handle = self.gate.register_forward_hook(_OverrideHook(self.gate_override))
                 stack.callback(handle.remove)
             if self.shield != "none":
-                yield TensorDictSequential(self.actor,
-                                           CollisionShield(local=self.shield in LOCAL_SHIELDS))
+                yield TensorDictSequential(self.actor, CollisionShield(
+                    local=self.shield in LOCAL_SHIELDS, swap=self.shield in SWAP_SHIELDS))
             else:
                 yield self.actor

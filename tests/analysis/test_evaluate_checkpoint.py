@@ -135,7 +135,7 @@ def test_the_shield_is_recorded_refused_by_name_and_leaves_no_collision(tiny_run
     assert json.loads((tmp_path / "shielded" / "eval_summary.json").read_text())["shield"] == "pibt"
     assert set(shielded["per_episode"]["ucmar"]["collisions"]) == {0.0}
     out = tmp_path / "refused"
-    with pytest.raises(ConfigError, match=r"eval.shield='cs' is not valid.*\['none', 'pibt', 'pibt_local'\]"):
+    with pytest.raises(ConfigError, match=r"eval.shield='cs' is not valid.*\['none', 'pibt', 'pibt_local', 'pibt_swap', 'pibt_local_swap'\]"):
         evaluate_checkpoint(ckpt, soft, 4, num_envs=2, shield="cs", out=out)
     with pytest.raises(ConfigError, match=r"collision_system='priority'; expected 'none'"):
         evaluate_checkpoint(ckpt, None, 4, num_envs=2, shield="pibt", out=out)  # its own env

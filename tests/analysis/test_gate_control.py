@@ -151,7 +151,7 @@ def test_under_the_shield_no_mode_bumps_into_an_agent(checkpoints, tmp_path):
     ("near=6", r"near=6 is not valid; expected an integer in \[1, 5\]"),
     ("near_metric=manhattan", r"near_metric='manhattan' needs near=D"),
     ("near=1 near_metric=taxi", r"near_metric='taxi' is not valid.*'chebyshev'"),
-    ("shield=cs", r"eval.shield='cs' is not valid; expected one of \['none', 'pibt', 'pibt_local'\]"),
+    ("shield=cs", r"eval.shield='cs' is not valid; expected one of \['none', 'pibt', 'pibt_local', 'pibt_swap', 'pibt_local_swap'\]"),
     ("shield=pibt", r"eval.shield='pibt' is not valid with collision_system='priority'"),
 ])
 def test_bad_input_is_refused_by_name_before_any_work(checkpoints, tmp_path, argument,

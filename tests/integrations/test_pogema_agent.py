@@ -9,7 +9,7 @@ from tensordict.nn import TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ucmar import keys
-from ucmar.config import OBSERVATION_CHANNELS
+from ucmar.config import LOCAL_SHIELDS, OBSERVATION_CHANNELS, SWAP_SHIELDS
 from ucmar.envs import PogemaEnv
 from ucmar.envs.factory import with_policy_transforms
 from ucmar.envs.maps import generate
@@ -35,7 +35,7 @@ def instance(seed=4):
 def ucmar_actions(actor_path, inst, on_target, collision_system, core=None,
                   observation="pogema", shield="none"):
     """(T, N) greedy actions of ucmar's evaluation path (env + pickled actor; ``shield``
-    ``pibt`` or ``pibt_local``: followed by that collision shield)."""
+    one of ``config.SHIELDS`` but none: followed by that collision shield)."""
     env = PogemaEnv("random", N, size=8, max_steps=T, on_target=on_target,
                     collision_system=collision_system, obs_radius=R, batch_size=1,
                     split="eval", density=0.15, observation=observation)
@@ -43,7 +43,8 @@ def ucmar_actions(actor_path, inst, on_target, collision_system, core=None,
     env = with_policy_transforms(env, core)
     actor = torch.load(actor_path, weights_only=False)
     if shield != "none":
-        actor = TensorDictSequential(actor, CollisionShield(local=shield == "pibt_local"))
+        actor = TensorDictSequential(actor, CollisionShield(
+            local=shield in LOCAL_SHIELDS, swap=shield in SWAP_SHIELDS))
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         rollout = env.rollout(T, actor, break_when_any_done=True)
     return rollout.get(keys.ACTION)[0].numpy()
@@ -152,7 +153,7 @@ def test_the_shielded_team_takes_the_shielded_actions_of_ucmar_evaluation(export
     assert differs
     with pytest.raises(ValueError, match="does not give; load policy.pt"):
         PogemaAgent.load(pt2, greedy=True, shield=shield)
-    with pytest.raises(ValueError, match=r"shield='cs' is not valid.*\['none', 'pibt', 'pibt_local'\]"):
+    with pytest.raises(ValueError, match=r"shield='cs' is not valid.*\['none', 'pibt', 'pibt_local', 'pibt_swap', 'pibt_local_swap'\]"):
         PogemaAgent.load(pt, greedy=True, shield="cs")
 
 
@@ -217,6 +218,25 @@ def test_guided_policies_take_the_actions_of_ucmar_evaluation(request, observati
             assert np.array_equal(got, want)
         else:  # finished agents' actions are ignored: compare the first two steps
             assert np.array_equal(got[:2], want[:2])
+
+
+@pytest.mark.parametrize("shield", ["pibt_swap", "pibt_local_swap"])
+def test_the_swap_shields_take_the_actions_of_ucmar_evaluation(guided, shield):
+    """The swap shields read the guidance channels PogemaAgent builds: the same actions as
+    ucmar's evaluation behind ``CollisionShield(swap=True)``; a policy without those
+    channels is refused by name. (Under ``priority``, as the guided policies' test above:
+    plain pogema_v0's ``soft`` rules lose agents from its occupancy grid.)"""
+    agent = PogemaAgent.load(guided / "policy.pt", greedy=True, shield=shield)
+    for inst in (instance(4), instance(5)):
+        want = ucmar_actions(guided / "policy.pt", inst, "nothing", "priority",
+                             observation="guided", shield=shield)
+        got = pogema_actions(agent, inst, "nothing", "priority")
+        assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_a_swap_shield_needs_the_guidance_channels(exported):
+    with pytest.raises(ValueError, match=r"shield='pibt_swap' reads the guidance channels"):
+        PogemaAgent.load(exported["ucmar"][1], greedy=True, shield="pibt_swap")
 
 
 def test_pogema_agent_builds_the_priority_bits_of_ucmar_env(with_priority):

@@ -1,8 +1,12 @@
 """CollisionShield as a TensorDict module: the walls read from the views, a hand-worked
 step on a batch of two instances, any leading batch shape, its priorities restarting
-where ``step_count`` is 0, and the local variant's steps over each agent's view."""
+where ``step_count`` is 0, the local variant's steps over each agent's view, and the swap
+shields reading the guidance channels."""
 
+import numpy as np
+import pytest
 import torch
+from helpers import views
 from tensordict import TensorDict
 
 from ucmar import keys
@@ -77,3 +81,27 @@ def test_the_local_shield_sees_a_chain_only_as_far_as_the_view():
     assert CollisionShield()(td.clone())[keys.ACTION].tolist() == [WAIT] * 4
     local = CollisionShield(local=True)(td.clone())[keys.ACTION].tolist()
     assert local == [RIGHT, WAIT, WAIT, WAIT]  # A's and B's steps conflict: the env settles it
+
+
+def test_the_swap_shield_reads_the_guidance_channels():
+    # a corridor (1, 0)-(1, 3), closed on the left, opening at (1, 4); A on (1, 3) heads
+    # for the dead end (1, 0), B on (1, 2) for the opening (1, 4); A starts farther from
+    # its goal, so it goes first. Plain PIBT: A pushes B deeper in (B may not swap nor
+    # stay). With the swap (tests/envs/test_shield_swap.py) A steps back and B follows.
+    grid = np.array([[1, 1, 1, 1, 0, 1], [0, 0, 0, 0, 0, 0], [1, 1, 1, 1, 0, 1]])
+    positions, goals = [(1, 3), (1, 2)], [(1, 0), (1, 4)]
+    walls, guidance = views(grid, positions, goals, radius=S // 2)
+    observation = torch.zeros(2, 7, S, S)
+    observation[:, 0], observation[:, 3:7] = torch.tensor(walls), torch.tensor(guidance)
+    logits = torch.tensor([[0.0, -5.0, -5.0, 2.0, 1.0], [0.0, -5.0, -5.0, 1.0, 2.0]])
+    group = TensorDict({"action": torch.tensor([LEFT, RIGHT]), "logits": logits,
+                        "position": torch.tensor(positions), "goal": torch.tensor(goals),
+                        "active": torch.ones(2, dtype=torch.bool), "observation": observation},
+                       batch_size=[2])
+    td = TensorDict({keys.GROUP: group, "step_count": torch.tensor([0])}, batch_size=[])
+    assert CollisionShield()(td.clone())[keys.ACTION].tolist() == [LEFT, LEFT]
+    for local in (False, True):
+        shield = CollisionShield(swap=True, local=local)
+        assert shield(td.clone())[keys.ACTION].tolist() == [RIGHT, RIGHT]
+    with pytest.raises(ValueError, match="guidance channels.*has 3 channels"):
+        CollisionShield(swap=True)(step_td([WAIT], [[0.0] * 5], [[0, 0]], [[0, 0]], steps=0))

@@ -50,6 +50,7 @@ from ucmar.config.options import (
     RECURRENT_CELLS,
     SCHEDULES,
     SHIELDS,
+    SWAP_SHIELDS,
     TEACHER_TARGETS,
 )
 from ucmar.config.presets import CONF_DIR, comm_preset, env_preset
@@ -104,6 +105,7 @@ __all__ = [
     "RECURRENT_CELLS",
     "SCHEDULES",
     "SHIELDS",
+    "SWAP_SHIELDS",
     "TEACHER_TARGETS",
     "AlgoConfig",
     "CommConfig",

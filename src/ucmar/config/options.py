@@ -30,9 +30,11 @@ SCHEDULES = ("constant", "linear")  # ucmar.training.schedules
 EXPERTS = ("prioritised", "lacam", "pibt")
 # what rewrites the actor's actions at execution (ucmar.envs.collision_shield): nothing,
 # one step of PIBT over the policy's own preferences (CS-PIBT) over the whole instance
-# (centralised), or each agent's step of it over the agents in its view (local)
-SHIELDS = ("none", "pibt", "pibt_local")
-LOCAL_SHIELDS = ("pibt_local",)  # those whose step each agent runs over its own view
+# (centralised), or each agent's step of it over the agents in its view (local); "_swap":
+# with PIBT's swap operation, read from the views' guidance channels (ucmar.envs.shield_swap)
+SHIELDS = ("none", "pibt", "pibt_local", "pibt_swap", "pibt_local_swap")
+LOCAL_SHIELDS = ("pibt_local", "pibt_local_swap")  # each agent's step over its own view
+SWAP_SHIELDS = ("pibt_swap", "pibt_local_swap")  # those with the swap operation
 # guided_priority's thresholds (ucmar.envs.guidance.priority_bits): one channel per
 # "steps off the goal >= k" and per "start-to-goal distance >= d", the two parts of PIBT's
 # and LaCAM's agent priority (ucmar.envs.lacam)

@@ -43,6 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from ucmar.envs.moves import ACTION_STEPS
+from ucmar.envs.shield_swap import SwapView, step_action, swap_order
 
 __all__ = ["ShieldPriorities", "action_preferences", "initial_priorities",
            "local_shield_actions", "next_priorities", "shield_actions", "shield_step",
@@ -109,7 +110,8 @@ def walls_around(obstacles: np.ndarray) -> np.ndarray:
 
 
 def shield_actions(positions: np.ndarray, active: np.ndarray, walls: np.ndarray,
-                   preferences: np.ndarray, priorities: np.ndarray) -> np.ndarray:
+                   preferences: np.ndarray, priorities: np.ndarray,
+                   swap: list[SwapView] | None = None) -> np.ndarray:
     """One shielded joint step of every instance.
 
     Args:
@@ -120,6 +122,9 @@ def shield_actions(positions: np.ndarray, active: np.ndarray, walls: np.ndarray,
         preferences: ``(B, N, 5)`` each agent's actions, most preferred first
             (:func:`action_preferences`).
         priorities: ``(B, N)`` higher first (:func:`next_priorities`).
+        swap: one :class:`~ucmar.envs.shield_swap.SwapView` per instance: PIBT's swap
+            operation, read from the views (None: plain PIBT). With it a step free of
+            conflicts may change, where two agents must pass each other in a corridor.
 
     Returns:
         ``(B, N)`` int64 actions with no vertex and no swap conflict among active agents.
@@ -129,22 +134,23 @@ def shield_actions(positions: np.ndarray, active: np.ndarray, walls: np.ndarray,
     for e in range(len(positions)):
         cells, options, order = _instance(positions[e], active[e], walls[e], preferences[e],
                                           priorities[e])
-        for i, a in _pibt_step(cells, options, order).items():
+        for i, a in _pibt_step(cells, options, order,
+                               swap=None if swap is None else swap[e]).items():
             actions[e, i] = a
     return actions
 
 
 def local_shield_actions(positions: np.ndarray, active: np.ndarray, walls: np.ndarray,
                          preferences: np.ndarray, priorities: np.ndarray,
-                         radius: int) -> np.ndarray:
+                         radius: int, swap: list[SwapView] | None = None) -> np.ndarray:
     """One joint step of every instance in which each active agent takes its own action
     of the PIBT step (:func:`shield_actions`) over the active agents within ``radius`` of
     it in both coordinates (its view); arguments as :func:`shield_actions`. Conflicts
     between two agents' steps may remain (module docstring).
 
     An agent whose view holds no conflict among its agents' first free options takes its
-    own (PIBT leaves a conflict-free step unchanged); the others run PIBT over their view
-    until their own action is fixed."""
+    own (PIBT leaves a conflict-free step unchanged; so does the swap operation here); the
+    others run PIBT over their view until their own action is fixed."""
     positions = np.asarray(positions, dtype=np.int64)
     actions = np.zeros(positions.shape[:2], dtype=np.int64)
     steps = np.asarray(ACTION_STEPS, dtype=np.int64)
@@ -159,8 +165,8 @@ def local_shield_actions(positions: np.ndarray, active: np.ndarray, walls: np.nd
         after = positions[e] + steps[first]  # (N, 2): where each agent's first option goes
         here, there = _cell_ids(positions[e]), _cell_ids(after)  # (N,) one number per cell
         same = there[:, None] == there[None]  # two agents into one cell
-        swap = (there[:, None] == here[None]) & (here[:, None] == there[None])
-        conflict = (same | swap) & ~np.eye(len(on), dtype=bool)
+        swapping = (there[:, None] == here[None]) & (here[:, None] == there[None])
+        conflict = (same | swapping) & ~np.eye(len(on), dtype=bool)
         # an agent whose view holds a conflicting pair: near @ conflict @ near, counted in
         # float32 (exact for counts below 2**24), so that the product runs in BLAS
         seen_conflicts = near.astype(np.float32) @ conflict.astype(np.float32)
@@ -169,7 +175,8 @@ def local_shield_actions(positions: np.ndarray, active: np.ndarray, walls: np.nd
         seen = near.tolist()  # Python rows: read once per agent below, not element by element
         for i in np.flatnonzero(on & troubled).tolist():
             view = [j for j in order if seen[i][j]]
-            actions[e, i] = _pibt_step(cells, options, view, until=i)[i]
+            actions[e, i] = _pibt_step(cells, options, view, until=i,
+                                       swap=None if swap is None else swap[e])[i]
     return actions
 
 
@@ -193,10 +200,11 @@ def _instance(positions, active, walls, preferences, priorities):
 
 
 def _pibt_step(cells: list[tuple[int, int]], options: list[list[int]], order: list[int],
-               until: int | None = None) -> dict[int, int]:
+               until: int | None = None, swap: SwapView | None = None) -> dict[int, int]:
     """PIBT's step over the agents of ``order`` (highest priority first): agent -> action.
     ``until``: stop once that agent's action is fixed (every agent a top-level call has
-    reached keeps its action)."""
+    reached keeps its action). ``swap``: with PIBT's swap operation, read from the views
+    (:mod:`ucmar.envs.shield_swap`)."""
     occupant = {cells[i]: i for i in order}  # cell -> the agent standing on it now
     taken: dict[tuple[int, int], int] = {}  # cell -> the agent that stands on it next
     chosen: dict[int, int] = {}  # agent -> its action
@@ -205,7 +213,13 @@ def _pibt_step(cells: list[tuple[int, int]], options: list[list[int]], order: li
         """Give agent ``i`` its first free option (PIBT's recursive call); False if it
         must stay where it is (it then stays; its pusher tries its next cell)."""
         v = cells[i]
-        for a in options[i]:
+        ranking, partner = options[i], -1
+        if swap is not None and ranking:
+            dr, dc = ACTION_STEPS[ranking[0]]
+            partner = swap.partner(i, v, (v[0] + dr, v[1] + dc), occupant, chosen)
+            if partner != -1:
+                ranking = swap_order(ranking)  # step back, pulling the partner behind
+        for rank, a in enumerate(ranking):
             dr, dc = ACTION_STEPS[a]
             u = (v[0] + dr, v[1] + dc)
             if u in taken:
@@ -214,9 +228,11 @@ def _pibt_step(cells: list[tuple[int, int]], options: list[list[int]], order: li
             if k != -1 and k != i and k in chosen and taken_cell(k) == v:
                 continue  # k comes to i's cell: a swap
             taken[u], chosen[i] = i, a
-            if u == v or k == -1 or k in chosen:
+            if u == v:
                 return True
-            if push(k):
+            if k == -1 or k in chosen or push(k):
+                if rank == 0 and partner != -1 and partner not in chosen and v not in taken:
+                    taken[v], chosen[partner] = partner, step_action(cells[partner], v)
                 return True
             # k could not move and stays on u (push wrote it there): try the next option
         taken[v], chosen[i] = i, 0
@@ -236,14 +252,19 @@ def _pibt_step(cells: list[tuple[int, int]], options: list[list[int]], order: li
 
 def shield_step(priorities: ShieldPriorities, action: np.ndarray, logits: np.ndarray,
                 obstacles: np.ndarray, positions: np.ndarray, goals: np.ndarray,
-                active: np.ndarray, first: np.ndarray, *, local: bool = False) -> np.ndarray:
+                active: np.ndarray, first: np.ndarray, *, local: bool = False,
+                guidance: np.ndarray | None = None) -> np.ndarray:
     """``(B, N)``: the policy's ``action`` ``(B, N)`` shielded, its ``logits`` ``(B, N, 5)``
     ranking the rest, the walls read from the ``(B, N, S, S)`` ``obstacles`` views;
     ``priorities`` advanced by one step (``first`` ``(B,)``: where an episode starts).
     ``local``: each agent's PIBT step over the agents in its view (:func:`local_shield_actions`,
-    the view's radius ``S // 2``) instead of one over the instance."""
+    the view's radius ``S // 2``) instead of one over the instance. ``guidance``: the
+    ``(B, N, 4, S, S)`` guidance channels of the views (``env.observation=guided``), for
+    PIBT's swap operation (:mod:`ucmar.envs.shield_swap`); None: plain PIBT."""
     arguments = (positions, active, walls_around(obstacles), action_preferences(action, logits),
                  priorities.advance(positions, goals, first))
+    swap = None if guidance is None else [
+        SwapView(p, o, g, t) for p, o, g, t in zip(positions, obstacles, guidance, goals)]
     if local:
-        return local_shield_actions(*arguments, radius=np.shape(obstacles)[-1] // 2)
-    return shield_actions(*arguments)
+        return local_shield_actions(*arguments, radius=np.shape(obstacles)[-1] // 2, swap=swap)
+    return shield_actions(*arguments, swap=swap)

@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ucmar.config import LOCAL_SHIELDS, OBSERVATION_CHANNELS, SHIELDS, EvalConfig
+from ucmar.config import LOCAL_SHIELDS, OBSERVATION_CHANNELS, SHIELDS, SWAP_SHIELDS, EvalConfig
 from ucmar.envs.collision_shield import ShieldPriorities, shield_step
 from ucmar.envs.guidance import goal_distances, guidance, next_off_goal_steps, priority_bits
 from ucmar.integrations.export import EXPORT_FILE, META_FILE
@@ -202,6 +202,10 @@ class PogemaAgent:
                 f"the guidance channels ({GUIDED_CHANNELS}, env.observation=guided), those "
                 f"plus the agents a step before ({HISTORY_CHANNELS}, guided_history) or the "
                 f"guided ones plus the priority bits ({PRIORITY_CHANNELS}, guided_priority)")
+        if shield in SWAP_SHIELDS and runner.in_channels == POGEMA_CHANNELS:
+            raise ValueError(f"shield={shield!r} reads the guidance channels, which this "
+                             f"policy's {POGEMA_CHANNELS}-channel observation lacks; use "
+                             "pibt or pibt_local")
         self._runner = runner
         self.guided = runner.in_channels in (GUIDED_CHANNELS, HISTORY_CHANNELS, PRIORITY_CHANNELS)
         self.history = runner.in_channels == HISTORY_CHANNELS
@@ -260,16 +264,23 @@ class PogemaAgent:
                                             torch.from_numpy(active))
         self.last_gate = gate
         if self.shield != "none":
-            action = self.shielded(action, logits, views[..., 0], position, goal, active)
+            guidance = None
+            if self.shield in SWAP_SHIELDS:  # (N, 4, S, S), the moves up, down, left, right
+                guidance = np.moveaxis(views[..., POGEMA_CHANNELS:GUIDED_CHANNELS], -1, 1)
+            action = self.shielded(action, logits, views[..., 0], position, goal, active,
+                                   guidance)
         self._first = False
         return action.tolist()
 
-    def shielded(self, action, logits, obstacles, position, goal, active) -> np.ndarray:
+    def shielded(self, action, logits, obstacles, position, goal, active,
+                 guidance=None) -> np.ndarray:
         """``(N,)`` the team's actions after the collision shield (``obstacles``: the
-        ``(N, S, S)`` walls of the views)."""
+        ``(N, S, S)`` walls of the views; ``guidance``: their ``(N, 4, S, S)`` guidance
+        channels, for the swap shields)."""
         return shield_step(self._priorities, action[None], logits[None], obstacles[None],
                            position[None], goal[None], active[None], np.array([self._first]),
-                           local=self.shield in LOCAL_SHIELDS)[0]
+                           local=self.shield in LOCAL_SHIELDS,
+                           guidance=None if guidance is None else guidance[None])[0]
 
     def reset_states(self) -> None:
         """Forget the recurrent state (if any): call it before every episode."""

@@ -1,0 +1,169 @@
+"""PIBT's swap operation for the collision shield, read from the agents' views.
+
+Two agents that must pass each other in a corridor one cell wide livelock under plain PIBT:
+the one behind pushes the other ahead of it, deeper into the corridor, step after step.
+PIBT's swap operation (Okumura 2023, "Improving LaCAM for scalable eventually optimal
+multi-agent pathfinding", IJCAI; the planners' version is in :mod:`ucmar.envs.lacam`)
+detects the case and turns the push into a pull: the agent steps *back* and the other
+follows it into the cell it leaves, until the two reach a cell where one can step aside.
+
+The test walks single file along the corridor and asks, at each cell, whether a move takes
+an agent nearer to its goal. The planners read that off shortest-path distances; here it is
+read off the views, so that the shield needs nothing the agents do not have:
+
+* the walls of a cell, from the obstacles channel of any agent's view that holds it (a
+  cell no view holds counts as a wall: mostly it lies beyond the map's edge, which POGEMA
+  draws as walls; on 128 validation maps at 64 agents counting it as free changed no
+  episode's outcome);
+* whether the move from cell ``a`` into the adjacent cell ``b`` takes agent ``i`` nearer to
+  its goal, from agent ``i``'s own guidance channels (``env.observation=guided``: 1 where
+  that move enters a cell nearer to the goal by the static map) at ``a``, when ``a`` lies
+  in ``i``'s view (otherwise: not nearer, so again no swap).
+
+In the local shield (:func:`~ucmar.envs.collision_shield.local_shield_actions`) the agents
+that take part in one agent's step are those of its view; what the test reads of them is
+their guidance bits at a few cells of the shared view and the walls there, one round of
+messages within the view, and the walls of the static map, which the guidance channels
+already presuppose an agent knows.
+
+numpy and the standard library only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ucmar.envs.moves import ACTION_STEPS
+
+__all__ = ["SwapView", "step_action", "swap_order"]
+
+_ACTION_OF_STEP = {step: a for a, step in enumerate(ACTION_STEPS)}
+_UNSEEN, _FREE, _WALL = -1, 0, 1
+
+
+class SwapView:
+    """What the swap test reads of one instance: walls and the agents' guidance bits from
+    their ``(N, S, S)`` ``walls`` and ``(N, 4, S, S)`` ``guidance`` views (moves up, down,
+    left, right), centred on ``positions`` ``(N, 2)``; ``goals`` ``(N, 2)``. Cells are
+    ``(row, col)`` tuples, as in the shield's PIBT step."""
+
+    def __init__(self, positions: np.ndarray, walls: np.ndarray, guidance: np.ndarray,
+                 goals: np.ndarray):
+        positions = np.asarray(positions, dtype=np.int64)
+        walls = np.asarray(walls) > 0.5
+        self.radius = r = walls.shape[-1] // 2
+        self.origin = origin = positions.min(0) - r  # (2,) the grid's top-left cell
+        size = positions.max(0) + r - origin + 1
+        grid = np.full(tuple(size), _UNSEEN, dtype=np.int8)
+        for (row, col), view in zip((positions - origin).tolist(), walls):
+            grid[row - r: row + r + 1, col - r: col + r + 1] = view
+        self._grid = grid.tolist()
+        self._size = (int(size[0]), int(size[1]))
+        self._positions = [tuple(p) for p in positions.tolist()]
+        self._guidance = np.asarray(guidance) > 0.5  # (N, 4, S, S)
+        self.goals = [tuple(g) for g in np.asarray(goals, dtype=np.int64).tolist()]
+        self._neighbours: dict[tuple[int, int], list[tuple[int, int]]] = {}  # the walls' cache
+
+    def free(self, cell: tuple[int, int]) -> bool:
+        """Whether ``cell`` is free of walls (False where no view holds it)."""
+        row, col = cell[0] - int(self.origin[0]), cell[1] - int(self.origin[1])
+        if not (0 <= row < self._size[0] and 0 <= col < self._size[1]):
+            return False
+        return self._grid[row][col] == _FREE
+
+    def neighbours(self, cell: tuple[int, int]) -> list[tuple[int, int]]:
+        """The free cells one move from ``cell``, in POGEMA's move order."""
+        out = self._neighbours.get(cell)
+        if out is None:
+            out = self._neighbours[cell] = [
+                u for u in ((cell[0] + dr, cell[1] + dc) for dr, dc in ACTION_STEPS[1:])
+                if self.free(u)]
+        return out
+
+    def nearer(self, agent: int, a: tuple[int, int], b: tuple[int, int]) -> bool:
+        """Whether the move from ``a`` into the adjacent ``b`` takes ``agent`` nearer to
+        its goal, by its own guidance at ``a``; False where ``a`` is outside its view."""
+        r = self.radius
+        row, col = self._positions[agent]
+        vr, vc = a[0] - row + r, a[1] - col + r
+        if not (0 <= vr <= 2 * r and 0 <= vc <= 2 * r):
+            return False
+        move = _ACTION_OF_STEP[(b[0] - a[0], b[1] - a[1])]
+        return bool(self._guidance[agent, move - 1, vr, vc])
+
+    # --- the swap operation, over the occupants of the PIBT step that asks
+    def partner(self, i: int, v: tuple[int, int], best: tuple[int, int],
+                occupant: dict, chosen: dict) -> int:
+        """The agent that ``i`` (on ``v``, whose first choice is ``best``) should pull
+        behind it rather than push ahead, or -1. Either the agent on ``best`` must come
+        past ``i`` and would only be pushed deeper into the corridor, or a neighbour of
+        ``i`` must pass ``i`` once ``i`` has entered ``best``; and behind ``i`` there is
+        room to back up to a cell where the two can pass. ``occupant``: cell -> agent
+        standing there; ``chosen``: the agents whose action is fixed."""
+        if best == v:
+            return -1
+        j = occupant.get(best, -1)
+        if (j != -1 and j not in chosen and self._required(i, j, v, best, occupant)
+                and self._possible(best, v, occupant)):
+            return j
+        for u in self.neighbours(v):
+            k = occupant.get(u, -1)
+            if (k != -1 and u != best and k not in chosen
+                    and self._required(k, i, v, best, occupant)
+                    and self._possible(best, v, occupant)):
+                return k
+        return -1
+
+    def _exits(self, back, cell, occupant) -> list[tuple[int, int]]:
+        """The cells one may go on to from ``cell`` without going ``back``: not a dead end
+        held by an agent that stands on its goal there."""
+        out = []
+        for u in self.neighbours(cell):
+            a = occupant.get(u, -1)
+            if u != back and not (a != -1 and self.goals[a] == u
+                                  and len(self.neighbours(u)) == 1):
+                out.append(u)
+        return out
+
+    def _required(self, pusher, puller, at_pusher, at_puller, occupant) -> bool:
+        """Whether ``pusher`` (on ``at_pusher``) pushing ``puller`` (on ``at_puller``)
+        ahead of it, single file along the pusher's way, ends with the puller needing to
+        come back past the pusher; False as soon as the puller could step aside."""
+        while self.nearer(pusher, at_pusher, at_puller):
+            exits = self._exits(at_pusher, at_puller, occupant)
+            if len(exits) >= 2:
+                return False
+            if not exits:
+                break
+            at_pusher, at_puller = at_puller, exits[0]
+        return self.nearer(puller, at_puller, at_pusher) and (
+            self.goals[pusher] == at_pusher or self.nearer(pusher, at_pusher, at_puller))
+
+    def _possible(self, at_pusher, at_puller, occupant) -> bool:
+        """Whether backing up from ``at_puller`` away from ``at_pusher``, single file,
+        reaches a cell with two ways on before a dead end or the start."""
+        origin = at_pusher
+        for _ in range(4 * (2 * self.radius + 1) ** 2):
+            if at_puller == origin:
+                return False
+            exits = self._exits(at_pusher, at_puller, occupant)
+            if len(exits) >= 2:
+                return True
+            if not exits:
+                return False
+            at_pusher, at_puller = at_puller, exits[0]
+        return False
+
+
+def swap_order(options: list[int]) -> list[int]:
+    """An agent's options when it pulls its partner: its other moves, least preferred
+    first, then waiting, then its first choice (the planners' order reversed: farthest
+    cell first)."""
+    first, rest = options[0], [a for a in options[1:] if a != 0]
+    tail = [0] if 0 in options and first != 0 else []
+    return rest[::-1] + tail + [first]
+
+
+def step_action(a: tuple[int, int], b: tuple[int, int]) -> int:
+    """The action that moves from ``a`` into the adjacent (or same) cell ``b``."""
+    return _ACTION_OF_STEP[(b[0] - a[0], b[1] - a[1])]
