@@ -141,4 +141,6 @@ def test_the_shield_is_recorded_refused_by_name_and_leaves_no_collision(tiny_run
         evaluate_checkpoint(ckpt, None, 4, num_envs=2, shield="pibt", out=out)  # its own env
     with pytest.raises(ConfigError, match=r"eval.shield='pibt_local' is not valid with collision"):
         evaluate_checkpoint(ckpt, None, 4, num_envs=2, shield="pibt_local", out=out)
+    with pytest.raises(ConfigError, match=r"'pibt_swap' reads the guidance channels.*'pogema'"):
+        evaluate_checkpoint(ckpt, soft, 4, num_envs=2, shield="pibt_swap", out=out)
     assert not out.exists()

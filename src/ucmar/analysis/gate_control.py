@@ -243,7 +243,8 @@ def prepare(checkpoint, *, benchmark=None, benchmark_agents=None, benchmark_maps
                 f"{spec.path} asks for obs_radius={spec.obs_radius} but checkpoint "
                 f"{str(checkpoint)!r} reads observations of radius {radius}")
     # the collisions the episodes run under: the file's, or the (overridden) env's
-    check_shield(shield, env_cfg.collision_system if spec is None else spec.collision_system)
+    check_shield(shield, env_cfg.collision_system if spec is None else spec.collision_system,
+                 env_cfg.observation)
     if spec is not None and len(spec.num_agents) > 1 and "random" in (modes or MODES):
         raise ConfigError(f"benchmark_agents={spec.num_agents} holds several agent counts: the "
                           "random gate matches the own gate's rate, which differs by count; "

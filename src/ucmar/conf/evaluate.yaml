@@ -26,7 +26,8 @@ eval:
   seed: null         # null: the checkpoint's eval.seed (the instances of its results.json)
   num_envs: 8
   greedy: false
-  # shield: none    # pibt: CS-PIBT rewrites the checkpoint's actions, centralised (beyond the paper)
+  # shield: none    # pibt: CS-PIBT rewrites the checkpoint's actions, centralised (beyond the paper);
+  #                 # pibt_local: each agent's step over its view; *_swap: with PIBT's swap operation
 
 # write nothing but the results: no outputs/ folder, no .hydra/, no log file
 hydra:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict
 
-from ucmar.config.options import CHOICES, MAP_FAMILY_NAMES, SHIELDS
+from ucmar.config.options import CHOICES, MAP_FAMILY_NAMES, SHIELDS, SWAP_SHIELDS
 from ucmar.config.resolve import recurrent_cell
 from ucmar.config.schema import AlgoConfig, ExperimentConfig
 from ucmar.errors import BadInputError
@@ -22,13 +22,18 @@ class ConfigError(BadInputError):
     """A configuration value is out of range or not one of the valid choices."""
 
 
-def check_shield(shield: str, collision_system: str) -> None:
-    """Refuse a shield (``pibt``, ``pibt_local``) under a collision system other than
+def check_shield(shield: str, collision_system: str, observation: str | None = None) -> None:
+    """Refuse a shield (``pibt``, ``pibt_local``, ...) under a collision system other than
     ``soft``: the shield moves agents into cells their occupants leave, which ``priority``
-    and ``block_both`` refuse; and a shield that is not one of ``SHIELDS``."""
+    and ``block_both`` refuse; a shield that is not one of ``SHIELDS``; and a swap shield
+    (``SWAP_SHIELDS``) over an ``observation`` without the guidance channels (``pogema``)."""
     if shield not in SHIELDS:
         raise ConfigError(f"eval.shield={shield!r} is not valid; expected one of "
                           f"{list(SHIELDS)}")
+    if shield in SWAP_SHIELDS and observation == "pogema":
+        raise ConfigError(f"eval.shield={shield!r} reads the guidance channels, which "
+                          "env.observation='pogema' lacks; expected pibt or pibt_local, or "
+                          "a policy of observation guided (or one built on it)")
     if shield != "none" and collision_system != "soft":
         raise ConfigError(f"eval.shield={shield!r} is not valid with collision_system="
                           f"{collision_system!r}; expected 'none' (the shield's moves follow "
@@ -92,7 +97,7 @@ def validate(cfg: ExperimentConfig, *, training: bool = True) -> ExperimentConfi
     if episodes and expert != "prioritised" and cfg.env.collision_system != "soft":
         bad("algo.imitation.expert", expert, "'prioritised' with env.collision_system="
             f"{cfg.env.collision_system!r} (lacam and pibt plan following moves: soft only)")
-    check_shield(cfg.eval.shield, cfg.env.collision_system)
+    check_shield(cfg.eval.shield, cfg.env.collision_system, cfg.env.observation)
     icfg = cfg.algo.imitation
     for path in ("algo.imitation.message_dropout", "algo.imitation.gate_top"):
         if not 0.0 <= _get(cfg, path) <= 1.0:

@@ -458,6 +458,7 @@ def evaluate_benchmark(checkpoint: str | Path, path: str | Path, load, *,
     check_shield(shield, spec.collision_system)
     ckpt, trained, _, policy = load(checkpoint, None, num_envs=num_envs, temperature=temperature,
                                     shield=shield)
+    check_shield(shield, spec.collision_system, trained.env.observation)
     radius = trained.env.obs_radius
     if spec.obs_radius is not None and spec.obs_radius != radius:
         raise BenchmarkFileError(
