@@ -49,24 +49,34 @@ class SwapView:
 
     def __init__(self, positions: np.ndarray, walls: np.ndarray, guidance: np.ndarray,
                  goals: np.ndarray):
-        positions = np.asarray(positions, dtype=np.int64)
-        walls = np.asarray(walls) > 0.5
-        self.radius = r = walls.shape[-1] // 2
-        self.origin = origin = positions.min(0) - r  # (2,) the grid's top-left cell
+        self._positions_array = np.asarray(positions, dtype=np.int64)
+        self._walls = walls
+        self.radius = np.shape(walls)[-1] // 2
+        self._positions = [tuple(p) for p in self._positions_array.tolist()]
+        self._guidance = np.asarray(guidance) > 0.5  # (N, 4, S, S)
+        self._guidance_lists: dict[int, list] = {}  # agent -> its bits, as read
+        self.goals = [tuple(g) for g in np.asarray(goals, dtype=np.int64).tolist()]
+        self._grid: list[list[int]] | None = None  # drawn from the views at the first look
+        self._neighbours: dict[tuple[int, int], list[tuple[int, int]]] = {}  # the walls' cache
+
+    def _draw(self) -> None:
+        """The walls of every view on one grid that covers them all (most steps of an
+        episode need no swap test, so this waits for the first)."""
+        positions, r = self._positions_array, self.radius
+        origin = positions.min(0) - r  # (2,) the grid's top-left cell
         size = positions.max(0) + r - origin + 1
         grid = np.full(tuple(size), _UNSEEN, dtype=np.int8)
-        for (row, col), view in zip((positions - origin).tolist(), walls):
+        for (row, col), view in zip((positions - origin).tolist(), np.asarray(self._walls) > 0.5):
             grid[row - r: row + r + 1, col - r: col + r + 1] = view
         self._grid = grid.tolist()
+        self._origin = (int(origin[0]), int(origin[1]))
         self._size = (int(size[0]), int(size[1]))
-        self._positions = [tuple(p) for p in positions.tolist()]
-        self._guidance = np.asarray(guidance) > 0.5  # (N, 4, S, S)
-        self.goals = [tuple(g) for g in np.asarray(goals, dtype=np.int64).tolist()]
-        self._neighbours: dict[tuple[int, int], list[tuple[int, int]]] = {}  # the walls' cache
 
     def free(self, cell: tuple[int, int]) -> bool:
         """Whether ``cell`` is free of walls (False where no view holds it)."""
-        row, col = cell[0] - int(self.origin[0]), cell[1] - int(self.origin[1])
+        if self._grid is None:
+            self._draw()
+        row, col = cell[0] - self._origin[0], cell[1] - self._origin[1]
         if not (0 <= row < self._size[0] and 0 <= col < self._size[1]):
             return False
         return self._grid[row][col] == _FREE
@@ -89,7 +99,10 @@ class SwapView:
         if not (0 <= vr <= 2 * r and 0 <= vc <= 2 * r):
             return False
         move = _ACTION_OF_STEP[(b[0] - a[0], b[1] - a[1])]
-        return bool(self._guidance[agent, move - 1, vr, vc])
+        bits = self._guidance_lists.get(agent)
+        if bits is None:
+            bits = self._guidance_lists[agent] = self._guidance[agent].tolist()
+        return bits[move - 1][vr][vc]
 
     # --- the swap operation, over the occupants of the PIBT step that asks
     def partner(self, i: int, v: tuple[int, int], best: tuple[int, int],
