@@ -35,6 +35,12 @@ carries: each one's priority (that pair) and its ranked actions with the walls l
 agents the other does not; a conflict left between them is resolved by the env's collision
 rule, as for an unshielded policy.
 
+With ``guidance`` (``eval.shield=pibt_swap``, ``pibt_local_swap``) the PIBT step has the
+planners' swap operation (Okumura 2023): where pushing the agent in the way ahead would
+only drive it deeper into a corridor it must come back out of, the pusher steps back and
+pulls it along instead. Whether a move takes an agent nearer its goal is read from that
+agent's guidance channels, the walls from the views (:mod:`ucmar.envs.shield_swap`).
+
 numpy and the standard library only.
 """
 
