@@ -69,6 +69,22 @@ def test_facing_in_a_corridor_the_pusher_steps_back_and_pulls_the_other_out():
                     local=local).tolist() == [RIGHT, RIGHT]
 
 
+def test_a_swap_is_made_where_no_conflict_shows_and_the_local_step_makes_it_too():
+    # as above, but B's first choice is to go deeper (left, away from its goal): A would
+    # follow B in, a step with no conflict that plain PIBT leaves as it is. The swap test
+    # sees that B must come back past A and turns it round, in both forms of the shield.
+    positions, goals = np.array([(1, 3), (1, 2)]), np.array([(1, 0), (1, 4)])
+    walls, guidance = views(CORRIDOR, positions, goals, 2)
+    prefs = np.array([[LEFT, WAIT, RIGHT, UP, DOWN], [LEFT, WAIT, RIGHT, UP, DOWN]])
+    arguments = (positions[None], np.ones((1, 2), bool), walls_of(CORRIDOR, positions)[None],
+                 prefs[None], np.array([[2.0, 1.0]]))
+    view = [SwapView(positions, walls, guidance, goals)]
+    assert shield_actions(*arguments)[0].tolist() == [LEFT, LEFT]
+    assert local_shield_actions(*arguments, radius=2)[0].tolist() == [LEFT, LEFT]
+    assert shield_actions(*arguments, swap=view)[0].tolist() == [RIGHT, RIGHT]
+    assert local_shield_actions(*arguments, radius=2, swap=view)[0].tolist() == [RIGHT, RIGHT]
+
+
 def test_no_swap_where_the_pushed_agent_can_step_aside():
     # A on (1, 5) heads into the corridor, B stands on the junction (1, 4) on its way to
     # (0, 4): pushed ahead, B has three ways on, so A pushes as in plain PIBT (B goes up)

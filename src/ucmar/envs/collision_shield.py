@@ -154,9 +154,10 @@ def local_shield_actions(positions: np.ndarray, active: np.ndarray, walls: np.nd
     it in both coordinates (its view); arguments as :func:`shield_actions`. Conflicts
     between two agents' steps may remain (module docstring).
 
-    An agent whose view holds no conflict among its agents' first free options takes its
-    own (PIBT leaves a conflict-free step unchanged; so does the swap operation here); the
-    others run PIBT over their view until their own action is fixed."""
+    An agent whose view holds no conflict among its agents' first free options (and, with
+    ``swap``, no agent whose first option calls for the swap operation over the instance)
+    takes its own: PIBT leaves such a step unchanged. The others run PIBT over their view
+    until their own action is fixed."""
     positions = np.asarray(positions, dtype=np.int64)
     actions = np.zeros(positions.shape[:2], dtype=np.int64)
     steps = np.asarray(ACTION_STEPS, dtype=np.int64)
@@ -177,6 +178,13 @@ def local_shield_actions(positions: np.ndarray, active: np.ndarray, walls: np.nd
         # float32 (exact for counts below 2**24), so that the product runs in BLAS
         seen_conflicts = near.astype(np.float32) @ conflict.astype(np.float32)
         troubled = ((seen_conflicts > 0) & near).any(-1)
+        if swap is not None:  # ... or an agent that would pull another rather than push it
+            occupant = {cells[j]: j for j in order}
+            pulls = np.zeros(len(on), dtype=bool)
+            for j, (r, c) in enumerate(after.tolist()):
+                if on[j] and (r, c) != cells[j]:
+                    pulls[j] = swap[e].partner(j, cells[j], (r, c), occupant, {}) != -1
+            troubled |= (near & pulls[None]).any(-1)
         actions[e] = np.where(on, first, 0)
         seen = near.tolist()  # Python rows: read once per agent below, not element by element
         for i in np.flatnonzero(on & troubled).tolist():
