@@ -1,7 +1,9 @@
 """Helpers shared by the test folders (importable: tests/ is on sys.path under pytest)."""
 
+import importlib.util
 from collections import deque
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -117,3 +119,13 @@ def views(grid, positions, goals, radius):
                     if 0 <= ny < h and 0 <= nx < w and dist[ny, nx] < dist[y, x]:
                         guidance[i, m, vr, vc] = 1
     return walls, guidance
+
+
+def load_example(filename: str):
+    """The module ``examples/<filename>``, loaded from its file (examples are scripts, not
+    a package)."""
+    path = Path(__file__).resolve().parents[1] / "examples" / filename
+    spec = importlib.util.spec_from_file_location(f"example_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

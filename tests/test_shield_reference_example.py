@@ -2,26 +2,17 @@
 a policy. The ranking by hand, and the command on a tiny benchmark file, where two or
 three agents on open maps all reach their goals with every shield."""
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import tiny_benchmark_file
+from helpers import load_example, tiny_benchmark_file
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "shield_reference.py"
 WAIT, UP, DOWN, LEFT, RIGHT = range(5)
 
 
-def load_example():
-    spec = importlib.util.spec_from_file_location("shield_reference_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 def test_a_move_nearer_the_goal_first_then_waiting():
-    example = load_example()
+    example = load_example("shield_reference.py")
     views = np.zeros((3, 7, 3, 3))
     views[0, 3 + 3, 1, 1] = 1.0  # agent 0: right is nearer
     views[1, 3 + 0, 1, 1] = views[1, 3 + 2, 1, 1] = 1.0  # agent 1: up and left
@@ -35,7 +26,7 @@ def test_a_move_nearer_the_goal_first_then_waiting():
 
 def test_every_shield_on_a_tiny_file(tmp_path, capsys):
     path = tiny_benchmark_file(tmp_path / "bench")
-    load_example().main([str(path), "3", "2"])
+    load_example("shield_reference.py").main([str(path), "3", "2"])
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].split()[:4] == ["shield", "instances", "CSR", "ISR"]
     rows = {line.split()[0]: line.split()[1:4] for line in lines[1:]}
@@ -43,4 +34,4 @@ def test_every_shield_on_a_tiny_file(tmp_path, capsys):
     for instances, csr, isr in rows.values():  # 2 maps x 2 seeds
         assert instances == "4" and float(csr) == 1.0 and float(isr) == 1.0
     with pytest.raises(SystemExit, match="'cs' is not valid"):
-        load_example().main([str(path), "3", "2", "pibt,cs"])
+        load_example("shield_reference.py").main([str(path), "3", "2", "pibt,cs"])

@@ -1,27 +1,19 @@
 """examples/shield_variants.py: its shield as it is matches the library's local shield step
 for step, and three variants do what they say on hand-made steps."""
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from helpers import load_example
 from tensordict import TensorDict
 
 from ucmar import keys
 from ucmar.modules.shield import CollisionShield
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "shield_variants.py"
 WAIT, UP, DOWN, LEFT, RIGHT = range(5)
 S, C = 5, 7  # guided views of radius 2: walls, agents, goal, then the 4 guidance channels
 
-
-def load_example():
-    spec = importlib.util.spec_from_file_location("shield_variants_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def step_td(action, logits, position, goal, steps, nearer=None):
@@ -39,7 +31,7 @@ def step_td(action, logits, position, goal, steps, nearer=None):
 
 
 def test_the_base_variant_is_the_librarys_local_shield_step_for_step():
-    example = load_example()
+    example = load_example("shield_variants.py")
     ours, library = example.VariantShield("base"), CollisionShield(local=True)
     rng = np.random.default_rng(3)
     n = 8
@@ -57,7 +49,7 @@ def test_the_base_variant_is_the_librarys_local_shield_step_for_step():
 
 
 def test_park_keeps_an_agent_on_its_goal_unless_pushed():
-    example = load_example()
+    example = load_example("shield_variants.py")
     # agent 0 stands on its goal and drew RIGHT; nobody needs its cell
     logits = [[0.0, 0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0, 0.0]]
     td = step_td([RIGHT, WAIT], logits, [[0, 0], [3, 3]], [[0, 0], [3, 0]], 1)
@@ -66,7 +58,7 @@ def test_park_keeps_an_agent_on_its_goal_unless_pushed():
 
 
 def test_a_late_agent_takes_the_move_its_guidance_marks_under_takeover():
-    example = load_example()
+    example = load_example("shield_variants.py")
     # agent 0, off its goal (priority 1 + fraction after the first step), chose to wait;
     # its guidance marks RIGHT as nearer, its logits prefer UP
     logits = [[2.0, 3.0, 0.0, 0.0, 1.0]]
@@ -77,6 +69,6 @@ def test_a_late_agent_takes_the_move_its_guidance_marks_under_takeover():
 
 
 def test_an_unknown_variant_is_refused_by_name(tmp_path):
-    example = load_example()
+    example = load_example("shield_variants.py")
     with pytest.raises(SystemExit, match="'parked' is not valid.*park_mode"):
         example.main(["ckpt.pt", "file.yaml", str(tmp_path), "parked"])

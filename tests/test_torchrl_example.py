@@ -1,25 +1,15 @@
 """Runs examples/torchrl_ppo.py (ucmar's modules and UcmarLoss in a plain TorchRL
 multi-agent PPO loop on an env of its own) for 2 iterations, and checks what it claims."""
 
-import importlib.util
-from pathlib import Path
 
 import torch
+from helpers import load_example
 
 from ucmar import keys
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "torchrl_ppo.py"
-
-
-def load_example():
-    spec = importlib.util.spec_from_file_location("torchrl_ppo_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 def test_the_torchrl_example_trains_ucmar_modules_on_a_foreign_env():
-    example = load_example()
+    example = load_example("torchrl_ppo.py")
     torch.manual_seed(0)
     actor, critic, teacher = example.build()
     before = {name: p.detach().clone() for name, p in actor.named_parameters()}

@@ -179,11 +179,11 @@ def local_shield_actions(positions: np.ndarray, active: np.ndarray, walls: np.nd
         seen_conflicts = near.astype(np.float32) @ conflict.astype(np.float32)
         troubled = ((seen_conflicts > 0) & near).any(-1)
         if swap is not None:  # ... or an agent that would pull another rather than push it
-            occupant = {cells[j]: j for j in order}
+            view = swap[e].bind({cells[j]: j for j in order}, {})
             pulls = np.zeros(len(on), dtype=bool)
             for j, (r, c) in enumerate(after.tolist()):
                 if on[j] and (r, c) != cells[j]:
-                    pulls[j] = swap[e].partner(j, cells[j], (r, c), occupant, {}) != -1
+                    pulls[j] = view.swap_partner(j, cells[j], (r, c)) != -1
             troubled |= (near & pulls[None]).any(-1)
         actions[e] = np.where(on, first, 0)
         seen = near.tolist()  # Python rows: read once per agent below, not element by element
@@ -222,6 +222,8 @@ def _pibt_step(cells: list[tuple[int, int]], options: list[list[int]], order: li
     occupant = {cells[i]: i for i in order}  # cell -> the agent standing on it now
     taken: dict[tuple[int, int], int] = {}  # cell -> the agent that stands on it next
     chosen: dict[int, int] = {}  # agent -> its action
+    if swap is not None:
+        swap.bind(occupant, chosen)
 
     def push(i: int) -> bool:
         """Give agent ``i`` its first free option (PIBT's recursive call); False if it
@@ -230,7 +232,7 @@ def _pibt_step(cells: list[tuple[int, int]], options: list[list[int]], order: li
         ranking, partner = options[i], -1
         if swap is not None and ranking:
             dr, dc = ACTION_STEPS[ranking[0]]
-            partner = swap.partner(i, v, (v[0] + dr, v[1] + dc), occupant, chosen)
+            partner = swap.swap_partner(i, v, (v[0] + dr, v[1] + dc))
             if partner != -1:
                 ranking = swap_order(ranking)  # step back, pulling the partner behind
         for rank, a in enumerate(ranking):

@@ -42,6 +42,7 @@ import numpy as np
 from ucmar.envs.guidance import FAR, goal_distances
 from ucmar.envs.maps import MapInstance
 from ucmar.envs.moves import ACTION_STEPS
+from ucmar.envs.pibt_swap import CorridorSwap
 
 __all__ = ["SearchPlan", "plan_lacam", "plan_pibt"]
 
@@ -131,12 +132,14 @@ class _Problem:
         return max(dist[i][v] for i, v in enumerate(config))
 
 
-class _PIBT:
-    """PIBT's one-step configuration generator, with LaCAM's constraints."""
+class _PIBT(CorridorSwap):
+    """PIBT's one-step configuration generator, with LaCAM's constraints and PIBT's swap
+    operation (:class:`~ucmar.envs.pibt_swap.CorridorSwap`)."""
 
     def __init__(self, problem: _Problem, rng: random.Random, swap: bool = True):
         self.problem, self.rng, self.swap = problem, rng, swap
         cells = problem.height * problem.width
+        self.swap_walk_limit = cells
         self.occupied_now = [-1] * cells  # agent standing on each cell, -1: none
         self.occupied_next = [-1] * cells  # agent that takes each cell next
         self.next: list[int] = []
@@ -187,7 +190,7 @@ class _PIBT:
         options = sorted([(d[u] + (0.5 if occupied_now[u] != -1 else 0.0) + 0.4 * draw(), u)
                           for u in self.problem.neighbours[v]] + [(d[v], v)])
         cells = [u for _, u in options]
-        partner = self._swap_partner(i, v, cells[0], config) if self.swap else -1
+        partner = self.swap_partner(i, v, cells[0]) if self.swap else -1
         if partner != -1:
             cells.reverse()  # step back along the corridor, pulling the partner behind
         for rank, u in enumerate(cells):
@@ -210,71 +213,22 @@ class _PIBT:
         self.taken.append(v)
         return False
 
-    # --- the swap operation: two agents that must pass each other in a corridor
-    def _swap_partner(self, i: int, v: int, best: int, config) -> int:
-        """The agent that ``i`` (on ``v``, heading for ``best``) should pull behind it
-        rather than push ahead, or -1: PIBT's swap operation (Okumura 2023, "Improving
-        LaCAM for scalable eventually optimal multi-agent pathfinding", IJCAI). Either the
-        agent on ``best`` must come past ``i`` and would only be pushed into a dead end, or
-        a neighbour of ``i`` must pass ``i`` once ``i`` has entered ``best``; and there is
-        room behind ``i`` to back up to a cell where the two can pass."""
-        if best == v:
-            return -1
-        occupied_now, nxt = self.occupied_now, self.next
-        j = occupied_now[best]
-        if (j != -1 and nxt[j] == -1 and self._swap_required(i, j, v, best)
-                and self._swap_possible(best, v)):
-            return j
-        for u in self.problem.neighbours[v]:
-            k = occupied_now[u]
-            if (k != -1 and u != best and nxt[k] == -1 and self._swap_required(k, i, v, best)
-                    and self._swap_possible(best, v)):
-                return k
-        return -1
+    # --- what the swap operation (ucmar.envs.pibt_swap) reads of the grid and the step
+    def neighbours(self, cell: int) -> tuple[int, ...]:
+        return self.problem.neighbours[cell]
 
-    def _exits(self, back: int, cell: int) -> list[int]:
-        """The cells one may go on to from ``cell`` without going ``back``: not a dead end
-        held by an agent that stands on its goal there."""
-        neighbours, occupied_now, goals = (self.problem.neighbours, self.occupied_now,
-                                           self.problem.goals)
-        out = []
-        for u in neighbours[cell]:
-            a = occupied_now[u]
-            if u != back and not (a != -1 and goals[a] == u and len(neighbours[u]) == 1):
-                out.append(u)
-        return out
+    def nearer(self, agent: int, a: int, b: int) -> bool:
+        dist = self.problem.dist[agent]
+        return dist[b] < dist[a]
 
-    def _swap_required(self, pusher: int, puller: int, at_pusher: int, at_puller: int) -> bool:
-        """Whether ``pusher`` (on ``at_pusher``) pushing ``puller`` (on ``at_puller``) ahead
-        of it, along the single-file cells on the pusher's way, ends with the puller needing
-        to come back past the pusher (so the two must swap): False as soon as the puller
-        could step aside."""
-        dp, dq = self.problem.dist[pusher], self.problem.dist[puller]
-        while dp[at_puller] < dp[at_pusher]:
-            exits = self._exits(at_pusher, at_puller)
-            if len(exits) >= 2:
-                return False
-            if not exits:
-                break
-            at_pusher, at_puller = at_puller, exits[0]
-        return dq[at_pusher] < dq[at_puller] and (dp[at_pusher] == 0
-                                                  or dp[at_puller] < dp[at_pusher])
+    def goal(self, agent: int) -> int:
+        return self.problem.goals[agent]
 
-    def _swap_possible(self, at_pusher: int, at_puller: int) -> bool:
-        """Whether backing up from ``at_puller`` away from ``at_pusher``, single file,
-        reaches a cell with two ways on (where the two agents can pass) before a dead end
-        or the start."""
-        origin = at_pusher
-        for _ in range(len(self.problem.neighbours)):
-            if at_puller == origin:
-                return False
-            exits = self._exits(at_pusher, at_puller)
-            if len(exits) >= 2:
-                return True
-            if not exits:
-                return False
-            at_pusher, at_puller = at_puller, exits[0]
-        return False
+    def occupant(self, cell: int) -> int:
+        return self.occupied_now[cell]
+
+    def decided(self, agent: int) -> bool:
+        return self.next[agent] != -1
 
 
 def _initial_priorities(problem: _Problem) -> list[float]:

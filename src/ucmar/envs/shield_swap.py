@@ -2,10 +2,10 @@
 
 Two agents that must pass each other in a corridor one cell wide livelock under plain PIBT:
 the one behind pushes the other ahead of it, deeper into the corridor, step after step.
-PIBT's swap operation (Okumura 2023, "Improving LaCAM for scalable eventually optimal
-multi-agent pathfinding", IJCAI; the planners' version is in :mod:`ucmar.envs.lacam`)
-detects the case and turns the push into a pull: the agent steps *back* and the other
-follows it into the cell it leaves, until the two reach a cell where one can step aside.
+PIBT's swap operation (Okumura 2023; :mod:`ucmar.envs.pibt_swap`, which the planners of
+:mod:`ucmar.envs.lacam` use too) detects the case and turns the push into a pull: the agent
+steps *back* and the other follows it into the cell it leaves, until the two reach a cell
+where one can step aside.
 
 The test walks single file along the corridor and asks, at each cell, whether a move takes
 an agent nearer to its goal. The planners read that off shortest-path distances; here it is
@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from ucmar.envs.moves import ACTION_STEPS
+from ucmar.envs.pibt_swap import CorridorSwap
 
 __all__ = ["SwapView", "step_action", "swap_order"]
 
@@ -41,11 +42,12 @@ _ACTION_OF_STEP = {step: a for a, step in enumerate(ACTION_STEPS)}
 _UNSEEN, _FREE, _WALL = -1, 0, 1
 
 
-class SwapView:
-    """What the swap test reads of one instance: walls and the agents' guidance bits from
-    their ``(N, S, S)`` ``walls`` and ``(N, 4, S, S)`` ``guidance`` views (moves up, down,
-    left, right), centred on ``positions`` ``(N, 2)``; ``goals`` ``(N, 2)``. Cells are
-    ``(row, col)`` tuples, as in the shield's PIBT step."""
+class SwapView(CorridorSwap):
+    """What the swap test (:class:`~ucmar.envs.pibt_swap.CorridorSwap`) reads of one
+    instance: walls and the agents' guidance bits from their ``(N, S, S)`` ``walls`` and
+    ``(N, 4, S, S)`` ``guidance`` views (moves up, down, left, right), centred on
+    ``positions`` ``(N, 2)``; ``goals`` ``(N, 2)``. Cells are ``(row, col)`` tuples, as in
+    the shield's PIBT step, whose occupants :meth:`bind` gives."""
 
     def __init__(self, positions: np.ndarray, walls: np.ndarray, guidance: np.ndarray,
                  goals: np.ndarray):
@@ -58,6 +60,8 @@ class SwapView:
         self.goals = [tuple(g) for g in np.asarray(goals, dtype=np.int64).tolist()]
         self._grid: list[list[int]] | None = None  # drawn from the views at the first look
         self._neighbours: dict[tuple[int, int], list[tuple[int, int]]] = {}  # the walls' cache
+        self.swap_walk_limit = 4 * (2 * self.radius + 1) ** 2
+        self.bind({}, {})
 
     def _draw(self) -> None:
         """The walls of every view on one grid that covers them all (most steps of an
@@ -104,68 +108,21 @@ class SwapView:
             bits = self._guidance_lists[agent] = self._guidance[agent].tolist()
         return bits[move - 1][vr][vc]
 
-    # --- the swap operation, over the occupants of the PIBT step that asks
-    def partner(self, i: int, v: tuple[int, int], best: tuple[int, int],
-                occupant: dict, chosen: dict) -> int:
-        """The agent that ``i`` (on ``v``, whose first choice is ``best``) should pull
-        behind it rather than push ahead, or -1. Either the agent on ``best`` must come
-        past ``i`` and would only be pushed deeper into the corridor, or a neighbour of
-        ``i`` must pass ``i`` once ``i`` has entered ``best``; and behind ``i`` there is
-        room to back up to a cell where the two can pass. ``occupant``: cell -> agent
-        standing there; ``chosen``: the agents whose action is fixed."""
-        if best == v:
-            return -1
-        j = occupant.get(best, -1)
-        if (j != -1 and j not in chosen and self._required(i, j, v, best, occupant)
-                and self._possible(best, v, occupant)):
-            return j
-        for u in self.neighbours(v):
-            k = occupant.get(u, -1)
-            if (k != -1 and u != best and k not in chosen
-                    and self._required(k, i, v, best, occupant)
-                    and self._possible(best, v, occupant)):
-                return k
-        return -1
+    # --- the PIBT step that asks: who stands where, whose move is fixed
+    def bind(self, occupant: dict, chosen: dict) -> SwapView:
+        """Read the step's ``occupant`` (cell -> agent standing there) and ``chosen``
+        (agent -> its fixed action) from now on; returns itself."""
+        self._occupant, self._chosen = occupant, chosen
+        return self
 
-    def _exits(self, back, cell, occupant) -> list[tuple[int, int]]:
-        """The cells one may go on to from ``cell`` without going ``back``: not a dead end
-        held by an agent that stands on its goal there."""
-        out = []
-        for u in self.neighbours(cell):
-            a = occupant.get(u, -1)
-            if u != back and not (a != -1 and self.goals[a] == u
-                                  and len(self.neighbours(u)) == 1):
-                out.append(u)
-        return out
+    def occupant(self, cell: tuple[int, int]) -> int:
+        return self._occupant.get(cell, -1)
 
-    def _required(self, pusher, puller, at_pusher, at_puller, occupant) -> bool:
-        """Whether ``pusher`` (on ``at_pusher``) pushing ``puller`` (on ``at_puller``)
-        ahead of it, single file along the pusher's way, ends with the puller needing to
-        come back past the pusher; False as soon as the puller could step aside."""
-        while self.nearer(pusher, at_pusher, at_puller):
-            exits = self._exits(at_pusher, at_puller, occupant)
-            if len(exits) >= 2:
-                return False
-            if not exits:
-                break
-            at_pusher, at_puller = at_puller, exits[0]
-        return self.nearer(puller, at_puller, at_pusher) and (
-            self.goals[pusher] == at_pusher or self.nearer(pusher, at_pusher, at_puller))
+    def decided(self, agent: int) -> bool:
+        return agent in self._chosen
 
-    def _possible(self, at_pusher, at_puller, occupant) -> bool:
-        """Whether backing up from ``at_puller`` away from ``at_pusher``, single file,
-        reaches a cell with two ways on before a dead end or the start."""
-        origin = at_pusher
-        for _ in range(4 * (2 * self.radius + 1) ** 2):
-            if at_puller == origin:
-                return False
-            exits = self._exits(at_pusher, at_puller, occupant)
-            if len(exits) >= 2:
-                return True
-            if not exits:
-                return False
-            at_pusher, at_puller = at_puller, exits[0]
-        return False
+    def goal(self, agent: int) -> tuple[int, int]:
+        return self.goals[agent]
 
 
 def swap_order(options: list[int]) -> list[int]:
