@@ -21,10 +21,10 @@ import numpy as np
 
 from ucmar.config import LOCAL_SHIELDS, SHIELDS, SWAP_SHIELDS
 from ucmar.envs.collision_shield import ShieldPriorities, shield_step
+from ucmar.envs.guidance import GUIDANCE_SLICE as GUIDANCE  # up, down, left, right
 from ucmar.envs.pogema import PogemaBatch
 from ucmar.integrations.benchmark import benchmark_instances, load_benchmark
 from ucmar.metrics import pogema_metrics
-from ucmar.modules.shield import GUIDANCE  # the guided views' channels: up, down, left, right
 
 
 def nearest_first_logits(observation: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -48,6 +48,7 @@ from ucmar.envs.collision_shield import (
     local_shield_actions,
     walls_around,
 )
+from ucmar.envs.guidance import GUIDANCE_SLICE as GUIDANCE  # up, down, left, right
 from ucmar.integrations.benchmark import (
     PolicyToRun,
     load_benchmark,
@@ -57,7 +58,6 @@ from ucmar.integrations.benchmark import (
     write_outputs,
 )
 
-GUIDANCE = slice(3, 7)  # a guided view's guidance channels: up, down, left, right
 VARIANTS = ("base", "goal_fallback", "takeover", "park", "park_mode", "park_temperature",
             "near_priority", "near_mode")
 

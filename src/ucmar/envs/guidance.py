@@ -28,6 +28,8 @@ from ucmar.envs.maps import bfs_distances
 from ucmar.envs.moves import MOVES
 
 GUIDANCE_CHANNELS = OBSERVATION_CHANNELS["guided"] - OBSERVATION_CHANNELS["pogema"]
+# where they sit in a view's channels (after POGEMA's three), for readers of the views
+GUIDANCE_SLICE = slice(OBSERVATION_CHANNELS["pogema"], OBSERVATION_CHANNELS["guided"])
 PRIORITY_CHANNELS = OBSERVATION_CHANNELS["guided_priority"] - OBSERVATION_CHANNELS["guided"]
 FAR = 10**6  # the distance of walls and of cells that cannot reach the goal
 _STEPS = MOVES[1:]  # (4, 2): up, down, left, right

@@ -53,7 +53,13 @@ import torch
 
 from ucmar.config import LOCAL_SHIELDS, OBSERVATION_CHANNELS, SHIELDS, SWAP_SHIELDS, EvalConfig
 from ucmar.envs.collision_shield import ShieldPriorities, shield_step
-from ucmar.envs.guidance import goal_distances, guidance, next_off_goal_steps, priority_bits
+from ucmar.envs.guidance import (
+    GUIDANCE_SLICE,
+    goal_distances,
+    guidance,
+    next_off_goal_steps,
+    priority_bits,
+)
 from ucmar.integrations.export import EXPORT_FILE, META_FILE
 
 ON_TARGET = ("nothing", "finish")
@@ -266,7 +272,7 @@ class PogemaAgent:
         if self.shield != "none":
             guidance = None
             if self.shield in SWAP_SHIELDS:  # (N, 4, S, S), the moves up, down, left, right
-                guidance = np.moveaxis(views[..., POGEMA_CHANNELS:GUIDED_CHANNELS], -1, 1)
+                guidance = np.moveaxis(views[..., GUIDANCE_SLICE], -1, 1)
             action = self.shielded(action, logits, views[..., 0], position, goal, active,
                                    guidance)
         self._first = False

@@ -11,12 +11,10 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from ucmar import keys
-from ucmar.config import OBSERVATION_CHANNELS
 from ucmar.envs.collision_shield import ShieldPriorities, shield_step
+from ucmar.envs.guidance import GUIDANCE_SLICE
 
 OBSTACLE_CHANNEL = 0  # the walls channel of every observation (ucmar.envs.pogema)
-# the guidance channels of env.observation=guided (moves up, down, left, right)
-GUIDANCE = slice(OBSERVATION_CHANNELS["pogema"], OBSERVATION_CHANNELS["guided"])
 
 
 class CollisionShield(TensorDictModuleBase):
@@ -66,11 +64,11 @@ class CollisionShield(TensorDictModuleBase):
         obstacles = views[:, :, OBSTACLE_CHANNEL]
         guidance = None
         if self.swap:
-            if views.shape[2] < GUIDANCE.stop:
+            if views.shape[2] < GUIDANCE_SLICE.stop:
                 raise ValueError(
                     f"the swap shield reads the guidance channels of env.observation=guided; "
                     f"this observation has {views.shape[2]} channels")
-            guidance = views[:, :, GUIDANCE].numpy()
+            guidance = views[:, :, GUIDANCE_SLICE].numpy()
         shielded = shield_step(
             self.priorities, action.reshape(-1, n).numpy(),
             logits.reshape(-1, n, logits.shape[-1]).float().numpy(), obstacles.numpy(),
